@@ -25,6 +25,7 @@ __all__ = [
     "ProblemTooLargeError",
     "SolverNotFoundError",
     "SolverUnavailableError",
+    "ToneSpacingError",
     "TweezerOptError",
     "UnreachableTargetWarning",
 ]
@@ -95,6 +96,10 @@ class CalibrationError(HardwareError, ConfigError):
 
 class BandLimitError(HardwareError):
     """An AOD frequency falls outside the calibrated band."""
+
+
+class ToneSpacingError(HardwareError):
+    """Two tones of one AOD axis come closer than the calibrated minimum tone spacing."""
 
 
 class AmplitudeLimitError(HardwareError):

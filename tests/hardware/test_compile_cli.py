@@ -110,3 +110,37 @@ def test_compile_errors(config_file, tmp_path, capsys):
     other.write_text(bad.read_text().replace('"n_targets": 16', '"n_targets": 196'))
     assert main(["compile", str(config_file), "--plan", str(other), "--out", str(tmp_path)]) == 2
     assert "was made for 196 targets but the layout" in capsys.readouterr().err
+
+
+def test_compile_a_parallel_plan_writes_one_program_per_batch(config_file, tmp_path, capsys):
+    plan_path = tmp_path / "plan.json"
+    args = ["plan", str(config_file), "--solver", "parallel_compression", "--out", str(plan_path)]
+    assert main(args) == 0
+    n_batches = len(json.loads(plan_path.read_text())["batches"])
+    out_dir = tmp_path / "compiled"
+    args = ["compile", str(config_file), "--plan", str(plan_path), "--out", str(out_dir)]
+    assert main([*args, "--iterations", "5", "--waveform-ms", "0.01"]) == 0
+    summary = json.loads((out_dir / "summary.json").read_text())
+    files = sorted((out_dir / "aod_batches").glob("batch_*.npz"))
+    assert len(files) == summary["aod_programs"] == n_batches > 0
+    programs = [AodProgram.load_npz(f) for f in files]
+    assert [p.info["batch"] for p in programs] == list(range(n_batches))
+    assert sum(p.duration_s for p in programs) == pytest.approx(summary["aod_duration_s"])
+    assert summary["aod_duration_s"] == pytest.approx(summary["assembly_with_travel_s"])
+    with np.load(files[0]) as data:
+        assert data["waveform"].shape == (2, 6250)
+    assert not (out_dir / "aod_program.npz").exists()
+
+
+def test_compile_checks_the_calibrated_tone_spacing(config_file, tmp_path, capsys):
+    plan_path = tmp_path / "plan.json"
+    args = ["plan", str(config_file), "--solver", "parallel_compression", "--out", str(plan_path)]
+    assert main(args) == 0
+    wide = tmp_path / "wide.toml"
+    # tones of neighbouring rows/columns are 5 um apart: a 6 um minimum must be refused
+    wide.write_text(CONFIG + "\n[calibration.aod]\nmin_tone_spacing_um = 6.0\n", encoding="utf-8")
+    args = ["compile", str(wide), "--plan", str(plan_path), "--out", str(tmp_path / "c")]
+    capsys.readouterr()
+    assert main([*args, "--iterations", "5"]) == 2
+    err = capsys.readouterr().err
+    assert "min_tone_spacing_um" in err and "at least 6 um apart" in err

@@ -123,3 +123,33 @@ def test_needs_batches_and_diagonal_map(parallel_plan, square_layout):
     cal = Calibration(aod=AodCalibration(mhz_per_um=((0.4, 0.01), (0.0, 0.4))))
     with pytest.raises(HardwareError, match=r"diagonal aod\.mhz_per_um"):
         compile_batches(layout, pplan, cal)
+
+
+def test_tone_spacing_is_checked_against_the_calibration(parallel_plan):
+    from tweezer_opt.errors import ToneSpacingError
+    from tweezer_opt.hardware.multitone import check_tone_spacing
+
+    layout, plan = parallel_plan
+    gaps = [
+        np.diff(axis, axis=1).min()
+        for b in plan.batches
+        for axis in b.arrays()
+        if axis.shape[1] > 1
+    ]
+    smallest = float(min(gaps))
+    check_tone_spacing(plan.batches, smallest)  # exactly the smallest gap: accepted
+    compile_batches(layout, plan, Calibration(aod=AodCalibration(min_tone_spacing_um=smallest)))
+    with pytest.raises(ToneSpacingError, match="expected increasing positions at least"):
+        compile_batches(
+            layout, plan, Calibration(aod=AodCalibration(min_tone_spacing_um=smallest + 0.5))
+        )
+    crossed = Batch.build([[10.0, 5.0], [10.0, 5.0]], [[0.0], [0.0]])
+    with pytest.raises(ToneSpacingError, match="x-tones 0 and 1 are -5 um apart"):
+        check_tone_spacing([crossed], 1.0)
+
+
+def test_min_tone_spacing_must_be_positive():
+    from tweezer_opt.errors import CalibrationError
+
+    with pytest.raises(CalibrationError, match="min_tone_spacing_um must be a positive"):
+        AodCalibration(min_tone_spacing_um=0.0)

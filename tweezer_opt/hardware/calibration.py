@@ -171,6 +171,11 @@ class AodCalibration(_Section):
             flattening (fraction of full scale).
         flattening: Optional gain table versus frequency.
         sample_rate_hz: Sample rate of the waveform generator.
+        min_tone_spacing_um: Least distance, in the trap plane, between two
+            neighbouring tones of one axis while they are on (closer tones beat
+            and distort the tweezers); ``None``: the layout's minimal passing
+            distance. Multi-tone compilation (:func:`~tweezer_opt.hardware.
+            multitone.compile_batches`) checks it at every waypoint.
     """
 
     center_freq_mhz: Pair = (100.0, 100.0)
@@ -182,6 +187,7 @@ class AodCalibration(_Section):
     max_amplitude: float = 1.0
     flattening: AmplitudeFlattening | None = None
     sample_rate_hz: float = 625e6
+    min_tone_spacing_um: float | None = None
 
     @model_validator(mode="after")
     def _check(self) -> AodCalibration:
@@ -193,6 +199,7 @@ class AodCalibration(_Section):
             tone_amplitude=self.tone_amplitude,
             max_amplitude=self.max_amplitude,
             sample_rate_hz=self.sample_rate_hz,
+            min_tone_spacing_um=self.min_tone_spacing_um,
         )
         if self.max_amplitude > 1:
             raise CalibrationError(

@@ -6,9 +6,13 @@
 - ``hologram.npz``: float phase (radians) and per-trap simulated intensities,
 - ``hologram_focal_plane.png``: the mask and its simulated focal plane,
 - ``aod_program.npz``: the AOD keyframes and metadata (plus a sampled
-  waveform window on request),
+  waveform window on request); for a parallel plan (``plan.batches`` set)
+  instead ``aod_batches/batch_0000.npz``, ... : one multi-tone program per
+  batch (:func:`~tweezer_opt.hardware.multitone.compile_batches`), played back
+  to back (the waveform window, if asked for, is that of the first batch),
 - ``trajectory.png``: AOD frequencies versus time and the path on the layout,
-- ``trajectory_start.png``: the same for the first three moves,
+- ``trajectory_start.png``: the same for the first three moves (for a parallel
+  plan both show the first batch),
 - ``summary.json``: the numbers printed by the command.
 """
 
@@ -21,8 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from tweezer_opt.hardware.aod import compile_plan
+from tweezer_opt.hardware.aod import AodProgram, compile_plan
 from tweezer_opt.hardware.calibration import Calibration
+from tweezer_opt.hardware.multitone import compile_batches
 from tweezer_opt.hardware.slm import compute_hologram
 from tweezer_opt.hardware.timing import timing_report
 from tweezer_opt.models.layout import Layout
@@ -58,8 +63,8 @@ def compile_to_dir(
         statistics and the paths written.
 
     Raises:
-        InvalidPlanError, BandLimitError, AmplitudeLimitError, HardwareError:
-            From compilation (nothing is written for the failing part).
+        InvalidPlanError, BandLimitError, AmplitudeLimitError, ToneSpacingError,
+            HardwareError: From compilation (nothing is written for the failing part).
     """
     import matplotlib
 
@@ -72,7 +77,11 @@ def compile_to_dir(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report = timing_report(layout, plan, cal, include_travel=include_travel)
-    program = compile_plan(layout, plan, cal, include_travel=include_travel)
+    if plan.batches is not None:
+        programs = compile_batches(layout, plan, cal, include_travel=include_travel)
+    else:
+        programs = [compile_plan(layout, plan, cal, include_travel=include_travel)]
+    program = programs[0]
     t0 = time.perf_counter()
     hologram = compute_hologram(layout, cal, iterations=iterations)
     hologram_s = time.perf_counter() - t0
@@ -80,11 +89,7 @@ def compile_to_dir(
     files = {
         "hologram_png": hologram.save_png(out / "hologram.png"),
         "hologram_npz": hologram.save_npz(out / "hologram.npz"),
-        "aod_program": program.save_npz(
-            out / "aod_program.npz",
-            waveform=waveform_s is not None,
-            stop_s=min(waveform_s or 0.0, program.duration_s),
-        ),
+        "aod_program": _save_programs(out, programs, plan.batches is not None, waveform_s),
         "trajectory_png": out / "trajectory.png",
         "trajectory_start_png": out / "trajectory_start.png",
         "hologram_focal_plane_png": out / "hologram_focal_plane.png",
@@ -102,8 +107,9 @@ def compile_to_dir(
         "assembly_s": report.total_s,
         "assembly_with_travel_s": report.total_with_travel_s,
         "assembly_without_travel_s": report.total_without_travel_s,
-        "aod_duration_s": program.duration_s,
-        "aod_keyframes": program.n_keyframes,
+        "aod_duration_s": sum(p.duration_s for p in programs),
+        "aod_keyframes": sum(p.n_keyframes for p in programs),
+        "aod_programs": len(programs),
         "hologram_traps": int(hologram.traps.size),
         "hologram_uniformity": hologram.uniformity,
         "hologram_efficiency": hologram.efficiency,
@@ -114,3 +120,27 @@ def compile_to_dir(
     (out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
     summary["files"]["summary"] = str(out / "summary.json")
     return summary
+
+
+def _save_programs(
+    out: Path, programs: list[AodProgram], batched: bool, waveform_s: float | None
+) -> Path:
+    """``aod_program.npz``, or one file per batch in ``aod_batches/``; returns the path."""
+    if not batched:
+        return programs[0].save_npz(
+            out / "aod_program.npz",
+            waveform=waveform_s is not None,
+            stop_s=min(waveform_s or 0.0, programs[0].duration_s),
+        )
+    folder = out / "aod_batches"
+    folder.mkdir(exist_ok=True)
+    for old in folder.glob("batch_*.npz"):  # a previous, longer plan's files
+        old.unlink()
+    for b, program in enumerate(programs):
+        first = b == 0 and waveform_s is not None
+        program.save_npz(
+            folder / f"batch_{b:04d}.npz",
+            waveform=first,
+            stop_s=min(waveform_s or 0.0, program.duration_s) if first else None,
+        )
+    return folder

@@ -16,6 +16,12 @@ single tone apply:
 - a ``pickup`` amplitude ramp, one ``transport`` interval per waypoint segment
   (duration: the longest tweezer displacement over the transport speed, the
   calibration's transport profile), a ``release`` ramp;
+- the tones of each axis must keep their order and at least
+  ``calibration.aod.min_tone_spacing_um`` (default: the layout's passing
+  distance) at every waypoint while they are on; between waypoints they move
+  linearly, so the gap between two tones is linear too and the waypoints are
+  the only places to check (``ToneSpacingError`` names the batch, waypoint,
+  axis and distance);
 - every active tone of an axis gets ``tone_amplitude / n_active`` so that the
   axis' summed amplitude equals the single-tone amplitude, and the tones start
   the pick-up with **Schroeder phases** ``phi_k = -pi k (k - 1) / n``, which keep
@@ -32,14 +38,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from tweezer_opt.errors import HardwareError
+from tweezer_opt.errors import HardwareError, ToneSpacingError
 from tweezer_opt.hardware.aod import PROFILES, AodProgram
 from tweezer_opt.hardware.calibration import Calibration, TransportProfile
 from tweezer_opt.models.batch import Batch
 from tweezer_opt.models.layout import Layout
 from tweezer_opt.models.plan import Plan
 
-__all__ = ["compile_batches", "crest_factor", "schroeder_phases"]
+__all__ = ["check_tone_spacing", "compile_batches", "crest_factor", "schroeder_phases"]
 
 
 def schroeder_phases(n: int) -> np.ndarray:
@@ -113,6 +119,8 @@ def compile_batches(
             tones of one axis would then depend on the other axis' position).
         BandLimitError: A tone leaves the AOD band.
         AmplitudeLimitError: An axis' summed, flattened amplitude exceeds the limit.
+        ToneSpacingError: Two tones of one axis out of order or closer than the
+            minimum tone spacing at a waypoint.
     """
     cal = calibration or Calibration()
     if isinstance(plan, Plan):
@@ -124,6 +132,8 @@ def compile_batches(
         batches = list(plan.batches)
     else:
         batches = list(plan)
+    spacing = cal.aod.min_tone_spacing_um
+    check_tone_spacing(batches, layout.min_passing_distance_um if spacing is None else spacing)
     matrix = np.asarray(cal.aod.mhz_per_um, dtype=float)
     if abs(matrix[0, 1]) > 0 or abs(matrix[1, 0]) > 0:
         raise HardwareError(
@@ -202,6 +212,33 @@ def compile_batches(
         programs.append(AodProgram.from_keyframes(*args, initial_phase_rad=target, **kw))
         prev = (batch.arrays()[0][-1], batch.arrays()[1][-1])
     return programs
+
+
+def check_tone_spacing(batches: Sequence[Batch], min_spacing_um: float) -> None:
+    """Raise when neighbouring tones of an axis are out of order or too close.
+
+    Args:
+        batches: The batches, in execution order.
+        min_spacing_um: Least distance between neighbouring tones of one axis.
+
+    Raises:
+        ToneSpacingError: The first offending batch, waypoint, axis and gap.
+    """
+    limit = min_spacing_um * (1 - 1e-9)  # rounding slack
+    for b, batch in enumerate(batches):
+        for axis, pos in zip(("x", "y"), batch.arrays(), strict=True):
+            if pos.shape[1] < 2:
+                continue
+            gaps = np.diff(pos, axis=1)
+            bad = np.argwhere(gaps < limit)
+            if bad.size:
+                k, i = (int(v) for v in bad[0])
+                raise ToneSpacingError(
+                    f"batch {b}, waypoint {k}: {axis}-tones {i} and {i + 1} are "
+                    f"{gaps[k, i]:.4g} um apart (at {pos[k, i]:.4g} and {pos[k, i + 1]:.4g} um); "
+                    f"expected increasing positions at least {min_spacing_um:g} um apart "
+                    "(calibration.aod.min_tone_spacing_um)"
+                )
 
 
 def _padded_phases(n: int, n_tones: int) -> np.ndarray:
