@@ -25,6 +25,8 @@ from tweezer_opt.errors import UnreachableTargetWarning
 from tweezer_opt.models.layout import DISTANCE_RTOL
 
 if TYPE_CHECKING:
+    from types import FrameType
+
     from tweezer_opt.models.layout import Layout
 
 __all__ = [
@@ -159,7 +161,7 @@ def unreachable_targets(
 def _outside_package_stacklevel() -> int:
     """``stacklevel`` that points a warning at the first caller outside tweezer_opt."""
     package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    frame = sys._getframe(1)
+    frame: FrameType | None = sys._getframe(1)
     level = 1
     while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package):
         frame = frame.f_back

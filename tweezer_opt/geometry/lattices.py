@@ -86,8 +86,8 @@ def lattice_sites(kind: str, rows: int, cols: int, spacing_um: float = 5.0) -> L
         raise InvalidLayoutError(f"spacing_um must be a positive number, got {given!r}")
     width, height, basis = _cell_geometry(kind, float(spacing_um))
     shifted = kind != "square"
-    r, c = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
-    r, c = r.ravel(), c.ravel()
+    rr, cc = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+    r, c = rr.ravel(), cc.ravel()
     origin = np.column_stack(
         [(c + (0.5 * (r % 2) if shifted else 0.0)) * width, r * height]
     ).astype(np.float64)

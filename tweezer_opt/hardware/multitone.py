@@ -34,7 +34,9 @@ The segment durations add up to
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -173,7 +175,7 @@ def compile_batches(
         kinds: list[str] = []
         if travel:
             jump = [float(np.abs(np.diff(v[:2], axis=0)).max()) for v in (x, y)]
-            steps.append(float(np.hypot(*jump)) / motion.travel_speed_um_per_s)
+            steps.append(math.hypot(*jump) / motion.travel_speed_um_per_s)
             fprof.append(transport)
             aprof.append(hold)
             kinds.append("travel")
@@ -199,7 +201,7 @@ def compile_batches(
             "n_moves": batch.n_moves,
             "layout": layout.name,
         }
-        kw = {"kind": kinds, "move": np.full(len(steps), b), "info": info}
+        kw: dict[str, Any] = {"kind": kinds, "move": np.full(len(steps), b), "info": info}
         args = (times, freq, amp, np.asarray(fprof, np.int8), np.asarray(aprof, np.int8), cal)
         # Schroeder phases at the start of the pick-up: undo the travel's phase advance
         target = np.stack(

@@ -410,7 +410,7 @@ def paper_reproduction(
         fig, ax = plt.subplots(figsize=(6, 4))
         lo = min(s.moves.min() for s in compact14.values())
         hi = max(s.moves.max() for s in compact14.values())
-        bins = np.arange(lo, hi + 2) - 0.5 if hi - lo < 120 else 60
+        bins: list[float] | int = (np.arange(lo, hi + 2) - 0.5).tolist() if hi - lo < 120 else 60
         for n, s in compact14.items():
             ax.hist(s.moves, bins=bins, alpha=0.6, label=f"{n} (mean {s.mean_moves:.0f})")
         ax.axvline(196, color="k", ls=":", lw=1)

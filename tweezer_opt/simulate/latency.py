@@ -195,7 +195,7 @@ def _exponents(rows: list[dict[str, Any]]) -> dict[tuple[str, str], float]:
                 (math.log(r["n_targets"]), math.log(r["median_ms"]))
             )
     return {
-        key: float(np.polyfit(*np.array(pts).T, 1)[0])
+        key: float(np.polyfit(np.array(pts)[:, 0], np.array(pts)[:, 1], 1)[0])
         for key, pts in series.items()
         if len(pts) >= 2
     }

@@ -317,7 +317,7 @@ def _solve_mip(prep: MilpPrepared, win: _Window, time_limit_s: float, mip_gap: f
         )
     if status == cp.USER_LIMIT and getattr(info, "primal_solution_status", 2) != 2:
         return _MipResult("no_solution", [], steps_bound, elapsed)
-    sv, dv = s.value, d.value
+    sv, dv = np.asarray(s.value), np.asarray(d.value)
     pairs = [
         (int(nodes[int(np.argmax(sv[t]))]), int(nodes[int(np.argmax(dv[t]))]))
         for t in range(k)

@@ -304,7 +304,7 @@ def _emit(cyc: _Cycle, seq: Sequencer, batches: list[Batch]) -> None:
         for s, d in moves:
             lo, hi = min(s, d), max(s, d)
             path = line.traps[lo : hi + 1]
-            seq.run(path if s < d else path[::-1])
+            seq.run((path if s < d else path[::-1]).tolist())
             n += 1
     src, dst = cyc.tone_arrays()
     cross = np.sort([ln.cross_um for ln, _ in cyc.lines])

@@ -37,7 +37,7 @@ from tweezer_opt.geometry.graph import MoveGraph
 try:  # compiled kernel: ~10x faster than scipy's dijkstra on these small graphs
     from numba import njit
 except ImportError:  # pragma: no cover - numba is a declared dependency
-    njit = None
+    njit = None  # type: ignore[assignment]
 
 __all__ = [
     "BlockerGraph",
