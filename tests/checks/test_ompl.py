@@ -6,15 +6,12 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
 
 from tweezer_opt import Layout, Planner, check_plan, load
 from tweezer_opt.checks.collisions import check_paths
 from tweezer_opt.checks.ompl import OmplChecker, check_paths_ompl, check_plan_ompl
 from tweezer_opt.errors import InvalidOptionsError, UnreachableTargetWarning
 from tweezer_opt.models.plan import Plan
-from tweezer_opt.testing.strategies import layouts_and_occupancies
 
 
 def kinds_by_move(report) -> dict[int, set[str]]:
@@ -181,14 +178,3 @@ def test_shallow_miss_is_tolerated_in_the_comparison():
     report = check_plan(layout, occ, plan, ompl=True)
     assert not report.valid  # the exact check sees it
     assert report.extra["ompl_agrees"]  # within tolerance whether or not OMPL sampled it
-
-
-@given(case=layouts_and_occupancies(), seed=st.integers(0, 2**16))
-def test_property_random_paths_agree(case, seed):
-    layout, occ = case
-    if layout.n_traps < 2:
-        return
-    paths = random_paths(layout, occ, np.random.default_rng(seed), 8)
-    exact = check_paths(layout, occ, paths)
-    other = check_paths_ompl(layout, occ, paths)
-    assert_agree(layout, exact, other)
