@@ -17,10 +17,14 @@ when a hole it crosses is filled or an atom it crosses leaves.
    cost 1, empty traps 0, free atoms ``reservoir_pass_cost`` (default 0: a walk
    never pays for a free atom, see the handover), ties go to the shortest walk
    (``distance_weight`` per edge).
-2. *Assignment*: ``scipy.optimize.linear_sum_assignment`` on that cost chooses
-   which atom serves which hole and, when atoms are too few, which holes are
-   filled (the cheapest). With no capacities on crossed traps this is the
-   min-cost flow from holes to free atoms.
+2. *Assignment*: the assignment on that cost chooses which atom serves which
+   hole and, when atoms are too few, which holes are filled (the cheapest).
+   With no capacities on crossed traps this is the min-cost flow from holes to
+   free atoms, which is how it is solved on lattices (``transport``, default:
+   :mod:`~tweezer_opt.solvers.flow`, exact, no hole x atom matrix; the costs
+   and walks of step 1 then come out of the flow itself); otherwise
+   ``scipy.optimize.linear_sum_assignment`` on the step-1 costs (or on each
+   start's ``candidates`` cheapest partners).
 3. *Execution* (``_WalkRunner``), in an online topological order: a walk that
    crosses a waiting hole runs before that hole is filled, ties deepest hole
    first (farthest from the reservoir). *Handover*: a walk that reaches another
@@ -110,6 +114,7 @@ from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
 from tweezer_opt.models.plan import Plan
 from tweezer_opt.solvers.base import Deadline, DeadlineOptions, PlanningContext, Solver
+from tweezer_opt.solvers.flow import reverse_arcs, transport_walks
 from tweezer_opt.solvers.passes import Sequencer, lsap_assign
 from tweezer_opt.solvers.routing import (
     BlockerGraph,
@@ -149,8 +154,15 @@ class MinBlockerOptions(DeadlineOptions):
             atom crossed by ``c`` walks of the previous pass at ``1 / c`` (shared
             blockers move once), which finds walks that share more. About twice
             the time for 2 passes, skipped when no blocker is shared.
-        candidates: Partners (free atoms, or holes when searching from the
-            atoms) each search stops at, cheapest first; the assignment is a
+        transport: Solve the assignment as a min-cost flow on the move graph
+            (:mod:`~tweezer_opt.solvers.flow`): exact, the same optimum as the
+            all-pairs LSAP, without any S x A matrix. Used when the costs are
+            0/1 on a uniform (lattice) graph, ``alpha == 1``, no
+            ``tie_weight`` and ``1 / distance_weight`` is an integer (the walk
+            cost is then ``blockers + distance_weight * hops`` in integer
+            units); otherwise ``candidates`` decides.
+        candidates: Without ``transport``: partners (free atoms, or holes when
+            searching from the atoms) each search stops at, cheapest first; the assignment is a
             matching on those pairs (dense LSAP when small, else
             ``min_weight_full_bipartite_matching``), and starts it cannot serve
             get further rounds with 4x the candidates among the partners left,
@@ -170,6 +182,7 @@ class MinBlockerOptions(DeadlineOptions):
     tie_weight: float = Field(default=0.0, ge=0, le=0.1)
     share_blockers: bool = True
     passes: int = Field(default=1, ge=1, le=8)
+    transport: bool = True
     candidates: int = Field(default=16, ge=0)
 
 
@@ -181,11 +194,13 @@ class MinBlockerContext:
         context: The shared planning context.
         bgraph: Directed CSR move graph for per-shot weights.
         depth_um: (M,) path length from each trap to the nearest reservoir trap.
+        reverse: (2E,) the reverse of every arc of ``bgraph`` (for the transport).
     """
 
     context: PlanningContext
     bgraph: BlockerGraph
     depth_um: np.ndarray
+    reverse: np.ndarray
 
 
 class MinBlockerSolver(Solver):
@@ -210,7 +225,11 @@ class MinBlockerSolver(Solver):
         if bgraph.uniform and graph.n_traps:
             none = np.zeros(graph.n_traps)
             candidate_walks(bgraph, none, np.zeros(1, np.int64), none.astype(bool), 1)
-        prepared = MinBlockerContext(context, bgraph, depth)
+        reverse = reverse_arcs(bgraph)
+        if graph.n_traps:  # compile the transport kernel now
+            one = np.zeros(1, np.int64)
+            transport_walks(bgraph, reverse, np.zeros(graph.n_traps, np.int64), one, one[:0])
+        prepared = MinBlockerContext(context, bgraph, depth, reverse)
         # one small throw-away shot (every trap full but a few targets): the shot's
         # code paths are loaded and warm, so the first real shot is not slower;
         # small, so that it costs little even on large compact arrays
@@ -277,6 +296,9 @@ def _assign(
     # on entering a trap the two directions differ only by the cost of the end
     # traps (0 for the hole, reservoir_pass_cost for the atom): the same for every
     # pair, so the assignment is the same.
+    flow = _assign_transport(prep, holes, free, node_cost, opts)
+    if flow is not None:
+        return flow
     from_holes = holes.size <= free.size
     sparse = _assign_sparse(prep, holes, free, node_cost, opts, from_holes)
     if sparse is not None:
@@ -296,6 +318,30 @@ def _assign(
     if from_holes:
         return [walks.path(int(r), int(free[c])) for r, c in zip(rows, cols, strict=True)]
     return [walks.path(int(c), int(holes[r]))[::-1] for r, c in zip(rows, cols, strict=True)]
+
+
+def _assign_transport(
+    prep: MinBlockerContext,
+    holes: np.ndarray,
+    free: np.ndarray,
+    node_cost: np.ndarray,
+    opts: MinBlockerOptions,
+) -> list[list[int]] | None:
+    """The assignment as a min-cost flow (exact); ``None`` where it does not apply."""
+    scale = round(1.0 / opts.distance_weight)
+    if (
+        not opts.transport
+        or opts.alpha != 1.0
+        or opts.tie_weight > 0
+        or not prep.bgraph.uniform
+        or abs(scale * opts.distance_weight - 1.0) > 1e-9
+        or not bool(np.all((node_cost == 0.0) | (node_cost == 1.0)))
+    ):
+        return None
+    cost = node_cost.astype(np.int64)
+    return transport_walks(
+        prep.bgraph, prep.reverse, cost, holes, free, scale=scale, hop_cost=1
+    ).walks()
 
 
 def _assign_sparse(

@@ -1,0 +1,47 @@
+"""Property: the min-cost transport equals the all-pairs assignment on every layout."""
+
+from __future__ import annotations
+
+from itertools import pairwise
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from tests.solvers.test_flow import lsap_optimum
+from tweezer_opt.geometry.graph import MoveGraph
+from tweezer_opt.solvers.flow import reverse_arcs, transport_walks
+from tweezer_opt.solvers.routing import BlockerGraph
+from tweezer_opt.testing.strategies import layouts_and_occupancies
+
+
+@given(case=layouts_and_occupancies(), hop=st.sampled_from([0, 1]))
+def test_transport_is_an_optimal_maximum_assignment(case, hop):
+    layout, occ = case
+    graph = MoveGraph.from_layout(layout)
+    bgraph = BlockerGraph.from_graph(graph)
+    mask = layout.target_mask
+    holes, atoms = np.flatnonzero(mask & ~occ), np.flatnonzero(~mask & occ)
+    cost = (occ & mask).astype(np.int64)
+    scale = 1000 if hop else 1
+    result = transport_walks(
+        bgraph, reverse_arcs(bgraph), cost, holes, atoms, scale=scale, hop_cost=hop
+    )
+    walks = result.walks()
+    # hops counted as edges (the flow's unit), not lengths: compare on a unit graph
+    unit = BlockerGraph(
+        bgraph.n_traps, bgraph.indptr, bgraph.indices, np.ones_like(bgraph.lengths_um), 1.0, True
+    )
+    if holes.size and atoms.size:
+        best, size = lsap_optimum(unit, cost, holes, atoms, 1e-3 if hop else 1e-9)
+    else:
+        best, size = 0.0, 0
+    assert len(walks) == size
+    assert result.cost == round(best * scale)
+    edges = {tuple(e) for e in graph.edges.tolist()}
+    edges |= {(b, a) for a, b in edges}
+    hole_set, atom_set = set(holes.tolist()), set(atoms.tolist())
+    for w in walks:
+        assert w[0] in hole_set and w[-1] in atom_set and len(set(w)) == len(w)
+        assert all((a, b) in edges for a, b in pairwise(w))
+    assert len({w[-1] for w in walks}) == len(walks)

@@ -1,0 +1,123 @@
+"""Min-cost transport on the move graph: exact against the all-pairs LSAP."""
+
+from __future__ import annotations
+
+from itertools import pairwise
+
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+from tweezer_opt import Layout, load
+from tweezer_opt.errors import InvalidOptionsError
+from tweezer_opt.geometry.graph import MoveGraph
+from tweezer_opt.solvers.flow import reverse_arcs, transport_walks
+from tweezer_opt.solvers.routing import BlockerGraph, blocker_paths
+
+
+def setup(layout: Layout):
+    graph = MoveGraph.from_layout(layout)
+    bgraph = BlockerGraph.from_graph(graph)
+    edges = {tuple(e) for e in graph.edges.tolist()}
+    return bgraph, reverse_arcs(bgraph), edges | {(b, a) for a, b in edges}
+
+
+def lsap_optimum(bgraph, node_cost, holes, atoms, hop_weight):
+    """Optimum of the all-pairs assignment on the same walk costs, and its size."""
+    walks = blocker_paths(bgraph, node_cost.astype(float), holes, hop_weight)
+    pair = walks.cost[:, atoms]
+    reachable = np.isfinite(pair)
+    big = 1e6
+    rows, cols = linear_sum_assignment(np.where(reachable, pair, big))
+    ok = reachable[rows, cols]
+    return float(pair[rows[ok], cols[ok]].sum()), int(ok.sum())
+
+
+LAYOUTS = [
+    Layout.from_lattice("square", 10, 10, target={"shape": "compact", "rows": 6, "cols": 6}),
+    Layout.from_lattice("square", 9, 9, target="staggered"),
+    Layout.from_lattice("triangular", 8, 8, target={"shape": "compact", "rows": 5, "cols": 5}),
+    Layout.from_lattice("kagome", 4, 4, target={"shape": "random", "fraction": 0.5, "seed": 2}),
+]
+
+
+@pytest.mark.parametrize("layout", LAYOUTS, ids=lambda lay: lay.name or "layout")
+@pytest.mark.parametrize("hop", [0, 1])
+def test_cost_equals_the_all_pairs_assignment_and_walks_are_valid(layout, hop):
+    bgraph, rev, edges = setup(layout)
+    mask = layout.target_mask
+    for seed in range(6):
+        occ = np.asarray(load(layout, fill_fraction=0.3 + 0.08 * seed, seed=seed))
+        holes, atoms = np.flatnonzero(mask & ~occ), np.flatnonzero(~mask & occ)
+        cost = (occ & mask).astype(np.int64)
+        scale = 1000 if hop else 1
+        result = transport_walks(bgraph, rev, cost, holes, atoms, scale=scale, hop_cost=hop)
+        walks = result.walks()
+        best, size = lsap_optimum(bgraph, cost, holes, atoms, 1e-3 if hop else 1e-9)
+        assert len(walks) == size  # as many filled holes as any assignment
+        if hop:  # exact in units of 1/1000 blocker
+            assert result.cost == round(best * 1000)
+        else:
+            assert result.cost == round(best)
+        assert len({w[0] for w in walks}) == len(walks) == len({w[-1] for w in walks})
+        for w in walks:
+            assert w[0] in set(holes.tolist()) and w[-1] in set(atoms.tolist())
+            assert len(set(w)) == len(w)  # no trap twice
+            assert all((a, b) in edges for a, b in pairwise(w))
+        # the walks' own costs add up to the flow's cost
+        total = sum(scale * int(cost[w[1:]].sum()) + hop * (len(w) - 1) for w in walks)
+        assert total == result.cost
+
+
+def test_fewer_atoms_than_holes_fills_the_cheapest_holes():
+    layout = Layout.from_lattice("square", 8, 8, target={"shape": "compact", "rows": 6, "cols": 6})
+    bgraph, rev, _ = setup(layout)
+    mask = layout.target_mask
+    occ = np.zeros(layout.n_traps, dtype=bool)
+    reservoir = np.flatnonzero(~mask)
+    occ[reservoir[:3]] = True  # 3 atoms, 36 holes
+    occ[np.flatnonzero(mask)[::2]] = True
+    holes, atoms = np.flatnonzero(mask & ~occ), np.flatnonzero(~mask & occ)
+    cost = (occ & mask).astype(np.int64)
+    result = transport_walks(bgraph, rev, cost, holes, atoms, scale=1000, hop_cost=1)
+    best, size = lsap_optimum(bgraph, cost, holes, atoms, 1e-3)
+    assert len(result) == size == 3
+    assert result.cost == round(best * 1000)
+
+
+def line_graph(edges: list[tuple[int, int]], m: int) -> BlockerGraph:
+    """A BlockerGraph with unit-length edges (both directions)."""
+    e = np.array(edges)
+    tails = np.concatenate([e[:, 0], e[:, 1]])
+    heads = np.concatenate([e[:, 1], e[:, 0]])
+    order = np.lexsort((heads, tails))
+    indptr = np.zeros(m + 1, dtype=np.int32)
+    np.cumsum(np.bincount(tails, minlength=m), out=indptr[1:])
+    return BlockerGraph(m, indptr, heads[order].astype(np.int32), np.ones(len(tails)), 1.0, True)
+
+
+def test_unreachable_holes_and_empty_inputs():
+    # two separate lines 0-1-2 and 3-4-5: a hole in one, the only atom in the other
+    bgraph = line_graph([(0, 1), (1, 2), (3, 4), (4, 5)], 6)
+    rev = reverse_arcs(bgraph)
+    cost = np.zeros(6, np.int64)
+    assert len(transport_walks(bgraph, rev, cost, np.array([0]), np.array([5]))) == 0
+    assert transport_walks(bgraph, rev, cost, np.array([0]), np.array([2])).walks() == [[0, 1, 2]]
+    both = transport_walks(bgraph, rev, cost, np.array([0, 3]), np.array([2, 5]))
+    assert sorted(both.walks()) == [[0, 1, 2], [3, 4, 5]]
+    assert len(transport_walks(bgraph, rev, cost, np.array([], int), np.array([2]))) == 0
+    assert len(transport_walks(bgraph, rev, cost, np.array([0]), np.array([], int))) == 0
+
+
+def test_bad_input_is_refused():
+    layout = LAYOUTS[0]
+    bgraph, rev, _ = setup(layout)
+    m = layout.n_traps
+    with pytest.raises(InvalidOptionsError, match="non-negative integers"):
+        transport_walks(bgraph, rev, -np.ones(m), np.array([0]), np.array([1]))
+    with pytest.raises(InvalidOptionsError, match="non-negative integers"):
+        transport_walks(bgraph, rev, np.full(m, 0.5), np.array([0]), np.array([1]))
+    with pytest.raises(InvalidOptionsError, match="one per trap"):
+        transport_walks(bgraph, rev, np.zeros(m - 1), np.array([0]), np.array([1]))
+    with pytest.raises(InvalidOptionsError, match=r"traps \[1\] are both holes and atoms"):
+        transport_walks(bgraph, rev, np.zeros(m), np.array([0, 1]), np.array([1]))
