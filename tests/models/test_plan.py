@@ -90,3 +90,31 @@ def test_from_paths_simulates_the_final_occupancy() -> None:
         InvalidPlanError, match=r"move 0: path \[2, 7\] must have >= 2 traps in 0..2"
     ):
         Plan.from_paths(layout, [False, False, True], [[2, 7]])
+
+
+def test_build_makes_the_same_moves_as_model_construct() -> None:
+    from tweezer_opt.models.plan import Move, _unchecked_move
+
+    fast, slow = _unchecked_move([3, 4, 5]), Move.model_construct(path=[3, 4, 5])
+    for attr in (
+        "__dict__",
+        "__pydantic_fields_set__",
+        "__pydantic_extra__",
+        "__pydantic_private__",
+    ):
+        assert getattr(fast, attr) == getattr(slow, attr), attr
+    assert fast == slow
+    assert fast.model_dump() == {"path": [3, 4, 5]} and fast.model_dump_json() == '{"path":[3,4,5]}'
+    assert repr(fast) == repr(slow)
+    # numpy integers are converted to Python ints, as before
+    pos = np.array([[0.0, 0.0], [5.0, 0.0], [10.0, 0.0]])
+    plan = Plan.build(
+        [np.array([0, 1, 2])],
+        solver="x",
+        positions_um=pos,
+        target_mask=np.array([False, False, True]),
+        occupied=np.array([True, False, False]),
+        final_occupied=np.array([False, False, True]),
+    )
+    assert plan.moves[0].path == [0, 1, 2] and type(plan.moves[0].path[0]) is int
+    assert plan.total_distance_um == 10.0 and plan.status == "complete"

@@ -9,6 +9,7 @@ per-move validation (the hot path); JSON input is validated.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from itertools import chain
 from typing import Any, Literal
 
 import numpy as np
@@ -54,6 +55,23 @@ class Move(BaseModel):
     def destination(self) -> int:
         """Trap the atom is released into."""
         return self.path[-1]
+
+
+def _unchecked_move(
+    path: list[int], _new: Any = object.__new__, _set: Any = object.__setattr__
+) -> Move:
+    """``Move.model_construct(path=path)`` in a quarter of the time (the hot path).
+
+    Sets exactly the attributes ``model_construct`` sets on a model without
+    defaults, extras or private attributes (``tests/models/test_plan.py`` checks
+    that the two agree). ``path`` must be a list of Python ints.
+    """
+    move = _new(Move)
+    _set(move, "__dict__", {"path": path})
+    _set(move, "__pydantic_fields_set__", {"path"})
+    _set(move, "__pydantic_extra__", None)
+    _set(move, "__pydantic_private__", None)
+    return move
 
 
 class Plan(BaseModel):
@@ -123,11 +141,12 @@ class Plan(BaseModel):
             details: Extra solver information.
             batches: Multi-tone transport cycles performing ``paths`` in order.
         """
-        moves = [Move.model_construct(path=[int(i) for i in p]) for p in paths]
+        lists = [p if type(p) is list else [int(i) for i in p] for p in paths]
+        moves = [_unchecked_move(p) for p in lists]
         distance = 0.0
         if paths:
-            flat = np.concatenate([np.asarray(p, dtype=np.int64) for p in paths])
-            lengths = np.fromiter((len(p) for p in paths), dtype=np.int64, count=len(paths))
+            lengths = np.fromiter((len(p) for p in lists), dtype=np.int64, count=len(lists))
+            flat = np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=int(lengths.sum()))
             seg = np.diff(positions_um[flat], axis=0)
             seg_len = np.hypot(seg[:, 0], seg[:, 1])
             # drop the segments joining the end of one move to the start of the next

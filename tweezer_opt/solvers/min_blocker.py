@@ -25,8 +25,9 @@ when a hole it crosses is filled or an atom it crosses leaves.
    and walks of step 1 then come out of the flow itself); otherwise
    ``scipy.optimize.linear_sum_assignment`` on the step-1 costs (or on each
    start's ``candidates`` cheapest partners).
-3. *Execution* (``_WalkRunner``), in an online topological order: a walk that
-   crosses a waiting hole runs before that hole is filled, ties deepest hole
+3. *Execution* (:mod:`~tweezer_opt.solvers.walks`, compiled), in an online
+   topological order: a walk that crosses a waiting hole runs before that hole
+   is filled, ties deepest hole
    first (farthest from the reservoir). *Handover*: a walk that reaches another
    walk's still occupied source takes that atom and hands its own source and
    the rest of its walk to the other walk, so no assigned atom is ever shifted
@@ -101,8 +102,6 @@ atom saved nothing measurable.
 
 from __future__ import annotations
 
-import heapq
-from collections import defaultdict
 from dataclasses import dataclass
 from typing import Literal
 
@@ -122,6 +121,7 @@ from tweezer_opt.solvers.routing import (
     candidate_walks,
     vacancy_path,
 )
+from tweezer_opt.solvers.walks import WalkRunner
 
 __all__ = ["MinBlockerContext", "MinBlockerOptions", "MinBlockerSolver"]
 
@@ -130,6 +130,8 @@ __all__ = ["MinBlockerContext", "MinBlockerOptions", "MinBlockerSolver"]
 _MAX_ROUND_CANDIDATES = 64
 # Candidate assignments up to this many matrix entries use the dense LSAP.
 _DENSE_CANDIDATE_PAIRS = 2_000_000
+# With ``deadline_ms``, the compiled walk runner returns to check the clock this often.
+_WALKS_PER_DEADLINE_CHECK = 16
 
 
 class MinBlockerOptions(DeadlineOptions):
@@ -279,8 +281,26 @@ def _run_lsap(prep: MinBlockerContext, seq: Sequencer, opts: MinBlockerOptions) 
                 break  # nothing shared: the next pass would give the same walks
             node_cost = node_cost.copy()
             node_cost[hit] = 1.0 / cnt[hit]
-    run = _WalkRunner(prep, seq, paths, opts)
-    run.run(precedence=opts.order == "precedence")
+    flat = np.concatenate([np.asarray(p, dtype=np.int64) for p in paths])
+    offsets = np.zeros(len(paths) + 1, dtype=np.int64)
+    np.cumsum([len(p) for p in paths], out=offsets[1:])
+    run = WalkRunner(
+        prep.bgraph,
+        flat,
+        offsets,
+        seq.occupied,
+        seq.initial,
+        mask,
+        prep.depth_um,
+        share_blockers=opts.share_blockers,
+        precedence=opts.order == "precedence",
+        reservoir_pass_cost=opts.reservoir_pass_cost,
+        distance_weight=opts.distance_weight,
+    )
+    # without a budget in one call; with one, a few walks at a time between checks
+    chunk = 1 << 62 if opts.deadline_ms is None else _WALKS_PER_DEADLINE_CHECK
+    while run.waiting and not seq.expired():
+        seq.record(run.step(chunk), run.occupied)
     return run.rerouted, run.deferred
 
 
@@ -456,242 +476,6 @@ def _match_round(
     j_real = np.argmax(traps[r_real] == others[avail[c_real]][:, None], axis=1)
     walks = [cand.walk(int(a), int(b)) for a, b in zip(r_real, j_real, strict=True)]
     return avail[c_real], walks, rows[r[~real]]
-
-
-def _strip_loops(path: list[int]) -> list[int]:
-    """Remove cycles from a walk (keep the first visit of a trap, cut the loop)."""
-    seen: dict[int, int] = {}
-    out: list[int] = []
-    for v in path:
-        if v in seen:
-            cut = seen[v]
-            for u in out[cut + 1 :]:
-                del seen[u]
-            del out[cut + 1 :]
-        else:
-            seen[v] = len(out)
-            out.append(v)
-    return out
-
-
-class _WalkRunner:
-    """Runs the assigned vacancy walks as chain shifts, keeping each as cheap as planned.
-
-    * Order: a walk crossing a waiting hole runs before that hole is filled
-      (online topological order, ties deepest hole first). The constraints
-      follow the walks as they change; a cycle is broken by running the deepest
-      waiting walk, after swapping tails with any waiting walk that crosses its
-      hole while it crosses theirs.
-    * Handover: a walk meeting another walk's still occupied source takes that
-      atom; the owner inherits the rest of the walk (its own walk up to the
-      source, then our tail), so no assigned source is ever shifted.
-    * Shared blockers (``share``): a chain shift stops at its last blocker that
-      a waiting walk also crosses; that trap stays empty, the waiting walks
-      cross it for free, and the rest of the chain becomes a new walk from
-      it, run after them. Same moves for this walk, one fewer for each other.
-    * A walk that would still cross a filled hole, or lost its source, is
-      re-routed on the current occupancy (own source, or another unused one
-      when that saves at least one move).
-    """
-
-    def __init__(
-        self,
-        prep: MinBlockerContext,
-        seq: Sequencer,
-        paths: list[list[int]],
-        opts: MinBlockerOptions,
-    ) -> None:
-        self.prep, self.seq, self.paths, self.opts = prep, seq, paths, opts
-        self.share = opts.share_blockers
-        m = prep.bgraph.n_traps
-        n = len(paths)
-        # plain lists: per-element access in the loops below is much cheaper than numpy's
-        self.owner = [-1] * m
-        self.hole_of = [-1] * m
-        for k, p in enumerate(paths):
-            self.owner[p[-1]] = k
-            self.hole_of[p[0]] = k
-        depth = prep.depth_um
-        self.key = [-float(depth[p[0]]) for p in paths]  # deepest first
-        self.done = [False] * n
-        self.indeg = [0] * n
-        self.cross: list[list[int]] = [[] for _ in range(n)]
-        # trap -> walks crossing it; a dict, since most traps are crossed by none
-        self.crossers: defaultdict[int, set[int]] = defaultdict(set)
-        self.stale: set[int] = set()
-        self.heap: list[tuple[float, int]] = []
-        self.by_key: list[tuple[float, int]] = []
-        self.precedence = True
-        self.rerouted = 0
-        self.deferred = 0
-
-    def set_path(self, k: int, path: list[int]) -> None:
-        """Replace walk ``k`` and its ordering constraints."""
-        if self.share:
-            crossers = self.crossers
-            for v in self.paths[k][1:-1]:
-                crossers[v].discard(k)
-            for v in path[1:-1]:
-                crossers[v].add(k)
-        self.paths[k] = path
-        if not self.precedence:
-            return
-        indeg, done = self.indeg, self.done
-        for x in self.cross[k]:
-            indeg[x] -= 1
-            if indeg[x] == 0 and not done[x]:
-                heapq.heappush(self.heap, (self.key[x], x))
-        hole_of = self.hole_of
-        cross = [x for x in (hole_of[v] for v in path[1:-1]) if x >= 0 and x != k and not done[x]]
-        for x in cross:
-            indeg[x] += 1
-        self.cross[k] = cross
-
-    def run(self, precedence: bool) -> None:
-        """Run every walk."""
-        n = len(self.paths)
-        self.precedence = precedence
-        if self.share:
-            for k in range(n):
-                for v in self.paths[k][1:-1]:
-                    self.crossers[v].add(k)
-        if precedence:
-            for k in range(n):
-                self.set_path(k, self.paths[k])
-            self.heap = [(self.key[k], k) for k in range(n) if self.indeg[k] == 0]
-            heapq.heapify(self.heap)
-        else:
-            self.heap = [(self.key[k], k) for k in range(n)]
-            heapq.heapify(self.heap)
-        # every waiting walk by key, for breaking cycles (lazy deletion of done walks)
-        self.by_key = [(self.key[k], k) for k in range(n)]
-        heapq.heapify(self.by_key)
-        waiting = n
-        while waiting and not self.seq.expired():
-            k = -1
-            while self.heap:
-                _, c = heapq.heappop(self.heap)
-                if not self.done[c] and (self.indeg[c] == 0 or not precedence):
-                    k = c
-                    break
-            broken = k < 0
-            if broken:  # a cycle of crossings: the deepest waiting walk
-                while self.done[self.by_key[0][1]]:
-                    heapq.heappop(self.by_key)
-                k = self.by_key[0][1]
-            waiting += self.run_one(k, uncross=broken) - 1
-
-    def run_one(self, k: int, uncross: bool) -> int:
-        """Run walk ``k`` (after uncrossing, handover and re-routing as needed).
-
-        Returns:
-            Number of walks it added (1 when it left a shared blocker empty).
-        """
-        paths, occ = self.paths, self.seq.occupied
-        path = paths[k]
-        if uncross:
-            path = self._uncross(k, path)
-        if k in self.stale:
-            path = self._reroute(k, path)
-        path = self._take_first_source(path)
-        mask, initial = self.prep.context.target_mask, self.seq.initial
-        if any(occ[v] and mask[v] and not initial[v] for v in path[1:-1]):
-            path = self._take_first_source(self._reroute(k, path))
-        self.owner[path[-1]] = -1
-        self.hole_of[path[0]] = -1
-        self.done[k] = True
-        self.set_path(k, path[:1])  # releases the holes it crossed
-        if self.share:
-            crossers = self.crossers
-            last = 0
-            for idx in range(1, len(path) - 1):
-                if occ[path[idx]] and crossers[path[idx]]:
-                    last = idx
-            if last:
-                self.seq.run_split(path[last::-1])
-                self._add_walk(path[last:])
-                return 1
-        self.seq.run_split(path[::-1])
-        return 0
-
-    def _add_walk(self, path: list[int]) -> None:
-        """A new waiting walk from the blocker trap just left empty, after its crossers."""
-        self.deferred += 1
-        k = len(self.paths)
-        hole = path[0]
-        self.paths.append([hole])
-        self.key.append(-float(self.prep.depth_um[hole]))
-        self.done.append(False)
-        self.indeg.append(0)
-        self.cross.append([])
-        self.owner[path[-1]] = k
-        self.hole_of[hole] = k
-        if self.precedence:
-            for j in self.crossers[hole]:
-                if not self.done[j]:
-                    self.cross[j].append(k)
-                    self.indeg[k] += 1
-        self.set_path(k, path)
-        heapq.heappush(self.by_key, (self.key[k], k))
-        if self.indeg[k] == 0 or not self.precedence:
-            heapq.heappush(self.heap, (self.key[k], k))
-
-    def _uncross(self, k: int, path: list[int]) -> list[int]:
-        hk = path[0]
-        if self.share:  # the waiting walks that cross hk, in index order
-            waiting = sorted(j for j in self.crossers[hk] if not self.done[j])
-        else:
-            waiting = [j for j, d in enumerate(self.done) if not d]
-        for j in waiting:
-            pj = self.paths[j]
-            if j == k or j in self.stale or hk not in pj[1:-1]:
-                continue
-            try:
-                b = path.index(pj[0], 1)
-            except ValueError:
-                continue
-            new_k = _strip_loops([hk, *pj[pj.index(hk) + 1 :]])
-            new_j = _strip_loops([pj[0], *path[b + 1 :]])
-            self.owner[new_k[-1]], self.owner[new_j[-1]] = k, j
-            path = new_k
-            self.set_path(j, new_j)
-        return path
-
-    def _take_first_source(self, path: list[int]) -> list[int]:
-        owner = self.owner
-        for idx in range(1, len(path) - 1):
-            j = owner[path[idx]]
-            if j >= 0:
-                src = path[-1]
-                owner[src] = j
-                if j in self.stale:
-                    self.set_path(j, [self.paths[j][0], src])
-                else:
-                    self.set_path(j, _strip_loops(self.paths[j] + path[idx + 1 :]))
-                return path[: idx + 1]
-        return path
-
-    def _reroute(self, k: int, path: list[int]) -> list[int]:
-        """Cheapest walk from the hole to its own or (>= 1 move cheaper) another source."""
-        self.rerouted += 1
-        self.stale.discard(k)
-        opts, owner = self.opts, self.owner
-        hole, own = path[0], path[-1]
-        owned = np.asarray(owner) >= 0
-        node_cost = self.seq.occupied.astype(np.float64)
-        node_cost[owned] = opts.reservoir_pass_cost
-        walk = blocker_paths(self.prep.bgraph, node_cost, np.array([hole]), opts.distance_weight)
-        cost, pred = walk.cost[0], walk.predecessors[0]
-        total = np.where(owned, cost + 0.5, np.inf)
-        total[own] = cost[own]
-        atom = int(np.argmin(total))
-        if atom != own:
-            j = owner[atom]
-            owner[own] = j
-            self.stale.add(j)  # its walk is re-routed to ``own`` in its turn
-            self.set_path(j, [self.paths[j][0], own])
-            owner[atom] = k
-        return vacancy_path(pred, hole, atom)
 
 
 def _fill_greedy(prep: MinBlockerContext, seq: Sequencer, distance_weight: float) -> int:

@@ -89,6 +89,16 @@ class Sequencer:
         self.occupied[path[-1]] = True
         self.paths.append([int(i) for i in path])
 
+    def record(self, paths: list[list[int]], occupied: np.ndarray) -> None:
+        """Take moves a compiled pass emitted and checked itself, and its occupancy.
+
+        Args:
+            paths: The moves, in order, each clear when it ran (the pass checked).
+            occupied: (M,) bool occupancy after them.
+        """
+        self.paths.extend(paths)
+        self.occupied[:] = occupied
+
     def run_split(self, path: Sequence[int]) -> int:
         """Emit ``path``, split at obstacles; returns the number of moves emitted."""
         pieces = split_at_obstacles(path, self.occupied)
