@@ -800,6 +800,8 @@ class WalkRunner:
         precedence: Crossing order (else deepest hole first only).
         reservoir_pass_cost: Cost of crossing an assigned source when re-routing.
         distance_weight: Cost of one typical edge length when re-routing.
+        pool_scale: Initial size of the pools relative to the default (they grow
+            by re-running the shot when full; small values test that).
     """
 
     def __init__(
@@ -816,6 +818,7 @@ class WalkRunner:
         precedence: bool,
         reservoir_pass_cost: float,
         distance_weight: float,
+        pool_scale: float = 1.0,
     ) -> None:
         self._flat = np.asarray(flat, dtype=np.int64)
         self._offsets = np.asarray(offsets, dtype=np.int64)
@@ -825,7 +828,7 @@ class WalkRunner:
             [bgraph.unit_um, distance_weight, reservoir_pass_cost], dtype=np.float64
         )
         self._flags = np.array([share_blockers, precedence, bgraph.uniform], dtype=np.bool_)
-        self._scale = 1
+        self._scale = float(pool_scale)
         self.rebuilds = 0
         self._build()
 
@@ -836,8 +839,8 @@ class WalkRunner:
         n = self._offsets.shape[0] - 1
         total = int(self._flat.shape[0])
         f = self._scale
-        walks = 2 * f * n + 16
-        pool = 3 * f * total + 4 * f * m + 64
+        walks = max(int(2 * f * n), n) + 16  # room for the initial walks at least
+        pool = max(int(3 * f * total + 4 * f * m), total) + 64
         sc = np.zeros(_N_SCALARS, dtype=np.int64)
         p_off = np.zeros(walks, dtype=np.int64)
         p_len = np.zeros(walks, dtype=np.int64)

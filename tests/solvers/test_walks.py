@@ -1,0 +1,99 @@
+"""The compiled walk runner: chunked runs, pool growth, and the moves it emits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tweezer_opt import Layout, Planner, check_plan, load
+from tweezer_opt.models.plan import Plan
+from tweezer_opt.solvers.min_blocker import _assign
+from tweezer_opt.solvers.walks import WalkRunner
+
+LAYOUT = Layout.from_lattice("square", 14, 14, target={"shape": "compact", "rows": 10, "cols": 10})
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner(LAYOUT, "min_blocker")
+
+
+def runner(planner, occ, **kw):
+    prep, opts = planner.prepared, planner.solver.options
+    mask = prep.context.target_mask
+    holes, free = np.flatnonzero(mask & ~occ), np.flatnonzero(~mask & occ)
+    cost = occ.astype(float)
+    cost[free] = 0.0
+    paths = _assign(prep, holes, free, cost, opts)
+    flat = np.concatenate([np.asarray(p, dtype=np.int64) for p in paths])
+    offsets = np.concatenate([[0], np.cumsum([len(p) for p in paths])])
+    return WalkRunner(
+        prep.bgraph,
+        flat,
+        offsets,
+        occ,
+        occ.copy(),
+        mask,
+        prep.depth_um,
+        share_blockers=kw.get("share", True),
+        precedence=kw.get("precedence", True),
+        reservoir_pass_cost=0.0,
+        distance_weight=opts.distance_weight,
+        pool_scale=kw.get("pool_scale", 1.0),
+    )
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_chunks_and_tiny_pools_give_the_same_moves(planner, seed):
+    occ = np.asarray(load(LAYOUT, seed=seed))
+    whole = runner(planner, occ)
+    moves = whole.step(1 << 40)
+    assert whole.waiting == 0 and moves
+    chunked = runner(planner, occ)
+    parts: list[list[int]] = []
+    while chunked.waiting:
+        parts += chunked.step(3)
+    assert parts == moves
+    np.testing.assert_array_equal(chunked.occupied, whole.occupied)
+    tiny = runner(planner, occ, pool_scale=0.01)  # every pool overflows at first
+    assert tiny.step(1 << 40) == moves and tiny.rebuilds > 0
+    # the input occupancy is not touched; the moves are valid and fill the target
+    plan = Plan.from_paths(LAYOUT, occ, moves, "walks")
+    assert check_plan(LAYOUT, occ, plan).valid
+    np.testing.assert_array_equal(plan_final(occ, moves), whole.occupied)
+
+
+def plan_final(occ: np.ndarray, moves: list[list[int]]) -> np.ndarray:
+    out = occ.copy()
+    for m in moves:
+        out[m[0]], out[m[-1]] = False, True
+    return out
+
+
+@pytest.mark.parametrize(("share", "precedence"), [(False, True), (True, False), (False, False)])
+def test_variants_emit_valid_moves(planner, share, precedence):
+    occ = np.asarray(load(LAYOUT, seed=7))
+    run = runner(planner, occ, share=share, precedence=precedence)
+    moves = run.step(1 << 40)
+    plan = Plan.from_paths(LAYOUT, occ, moves, "walks")
+    assert check_plan(LAYOUT, occ, plan).valid
+    assert plan.status == "complete" or occ.sum() < LAYOUT.n_targets
+
+
+def test_no_walks():
+    occ = np.ones(LAYOUT.n_traps, dtype=bool)
+    prep = Planner(LAYOUT, "min_blocker").prepared
+    run = WalkRunner(
+        prep.bgraph,
+        np.zeros(0, np.int64),
+        np.zeros(1, np.int64),
+        occ,
+        occ.copy(),
+        prep.context.target_mask,
+        prep.depth_um,
+        share_blockers=True,
+        precedence=True,
+        reservoir_pass_cost=0.0,
+        distance_weight=1e-3,
+    )
+    assert run.waiting == 0 and run.step(10) == []
