@@ -24,9 +24,7 @@ def runner(planner, occ, **kw):
     holes, free = np.flatnonzero(mask & ~occ), np.flatnonzero(~mask & occ)
     cost = occ.astype(float)
     cost[free] = 0.0
-    paths = _assign(prep, holes, free, cost, opts)
-    flat = np.concatenate([np.asarray(p, dtype=np.int64) for p in paths])
-    offsets = np.concatenate([[0], np.cumsum([len(p) for p in paths])])
+    flat, offsets = _assign(prep, holes, free, cost, opts)
     return WalkRunner(
         prep.bgraph,
         flat,

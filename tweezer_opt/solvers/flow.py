@@ -199,6 +199,7 @@ def _transport_py(
             bucket_head,
             entry_node,
             entry_next,
+            heap_d,  # scratch: the bucket of every entry
         )
         if not ok:  # the nearest sink is beyond the buckets: a binary heap
             for i in range(n_touched):
@@ -452,6 +453,7 @@ def _search_buckets_py(
     bucket_head: np.ndarray,
     entry_node: np.ndarray,
     entry_next: np.ndarray,
+    entry_key: np.ndarray,
 ) -> tuple[int, int, bool]:  # pragma: no cover - compiled by numba
     """The same search with a bucket queue (Dial) over reduced distances < ``_BUCKETS``.
 
@@ -469,12 +471,12 @@ def _search_buckets_py(
         touched[n_touched] = v
         n_touched += 1
         entry_node[n_entries] = v
+        entry_key[n_entries] = 0
         entry_next[n_entries] = bucket_head[0]
         bucket_head[0] = n_entries
         n_entries += 1
     reach = _INF
     overflow = False
-    top = 0  # highest bucket used, to clean up
     key = 0
     while key < _BUCKETS and key <= reach:
         k = bucket_head[key]
@@ -503,13 +505,12 @@ def _search_buckets_py(
                     overflow = True
                 else:
                     entry_node[n_entries] = v
+                    entry_key[n_entries] = nd
                     entry_next[n_entries] = bucket_head[nd]
                     bucket_head[nd] = n_entries
                     n_entries += 1
-                    if nd > top:
-                        top = nd
-    for b in range(top + 1):
-        bucket_head[b] = -1
+    for i in range(n_entries):  # clean only the buckets used
+        bucket_head[entry_key[i]] = -1
     # no sink within the buckets is final only if nothing was left beyond them
     return reach, n_touched, reach != _INF or not overflow
 

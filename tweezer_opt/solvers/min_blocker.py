@@ -268,22 +268,20 @@ def _run_lsap(prep: MinBlockerContext, seq: Sequencer, opts: MinBlockerOptions) 
     node_cost = occ.astype(np.float64)
     node_cost[free] = opts.reservoir_pass_cost
     for it in range(opts.passes):
-        paths = _assign(prep, holes, free, node_cost, opts)
-        if not paths:
+        flat, offsets = _assign(prep, holes, free, node_cost, opts)
+        if offsets.size <= 1:
             return 0, 0
         if it + 1 < opts.passes:
             # discount target atoms that several walks cross: they move once if shared
-            cnt = np.zeros(len(occ))
-            for p in paths:
-                cnt[p[1:-1]] += 1
+            inner = np.ones(flat.size, dtype=bool)
+            inner[offsets[:-1]] = False
+            inner[offsets[1:] - 1] = False
+            cnt = np.bincount(flat[inner], minlength=len(occ)).astype(np.float64)
             hit = (cnt > 0) & mask & occ
             if not (cnt[hit] > 1).any():
                 break  # nothing shared: the next pass would give the same walks
             node_cost = node_cost.copy()
             node_cost[hit] = 1.0 / cnt[hit]
-    flat = np.concatenate([np.asarray(p, dtype=np.int64) for p in paths])
-    offsets = np.zeros(len(paths) + 1, dtype=np.int64)
-    np.cumsum([len(p) for p in paths], out=offsets[1:])
     run = WalkRunner(
         prep.bgraph,
         flat,
@@ -310,8 +308,12 @@ def _assign(
     free: np.ndarray,
     node_cost: np.ndarray,
     opts: MinBlockerOptions,
-) -> list[list[int]]:
-    """Walks (hole first) of the assignment on the blocker cost ``node_cost``."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """Walks (hole first) of the assignment on the blocker cost ``node_cost``.
+
+    Returns:
+        The walks concatenated, and the (n + 1,) start of each.
+    """
     # Search from the smaller side: the move graph is undirected, and with a cost
     # on entering a trap the two directions differ only by the cost of the end
     # traps (0 for the hole, reservoir_pass_cost for the atom): the same for every
@@ -322,7 +324,7 @@ def _assign(
     from_holes = holes.size <= free.size
     sparse = _assign_sparse(prep, holes, free, node_cost, opts, from_holes)
     if sparse is not None:
-        return sparse
+        return _concatenated(sparse)
     walks = blocker_paths(
         prep.bgraph, node_cost, holes if from_holes else free, opts.distance_weight
     )
@@ -336,8 +338,19 @@ def _assign(
         cost = cost + opts.tie_weight * np.where(reachable, lengths, 0.0) ** 2
     rows, cols = lsap_assign(cost, reachable)
     if from_holes:
-        return [walks.path(int(r), int(free[c])) for r, c in zip(rows, cols, strict=True)]
-    return [walks.path(int(c), int(holes[r]))[::-1] for r, c in zip(rows, cols, strict=True)]
+        paths = [walks.path(int(r), int(free[c])) for r, c in zip(rows, cols, strict=True)]
+    else:
+        paths = [walks.path(int(c), int(holes[r]))[::-1] for r, c in zip(rows, cols, strict=True)]
+    return _concatenated(paths)
+
+
+def _concatenated(paths: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:
+    """``paths`` as one array and the start of each (the form the runner takes)."""
+    offsets = np.zeros(len(paths) + 1, dtype=np.int64)
+    np.cumsum([len(p) for p in paths], out=offsets[1:])
+    if not paths:
+        return np.zeros(0, dtype=np.int64), offsets
+    return np.concatenate([np.asarray(p, dtype=np.int64) for p in paths]), offsets
 
 
 def _assign_transport(
@@ -346,7 +359,7 @@ def _assign_transport(
     free: np.ndarray,
     node_cost: np.ndarray,
     opts: MinBlockerOptions,
-) -> list[list[int]] | None:
+) -> tuple[np.ndarray, np.ndarray] | None:
     """The assignment as a min-cost flow (exact); ``None`` where it does not apply."""
     scale = round(1.0 / opts.distance_weight)
     if (
@@ -359,9 +372,8 @@ def _assign_transport(
     ):
         return None
     cost = node_cost.astype(np.int64)
-    return transport_walks(
-        prep.bgraph, prep.reverse, cost, holes, free, scale=scale, hop_cost=1
-    ).walks()
+    walks = transport_walks(prep.bgraph, prep.reverse, cost, holes, free, scale=scale, hop_cost=1)
+    return walks.flat, walks.offsets
 
 
 def _assign_sparse(

@@ -185,15 +185,17 @@ def _pair(a: int, b: int) -> np.ndarray:  # pragma: no cover - numba
     return out
 
 
+# The per-trap helpers take only the arrays they touch: passing the whole state
+# tuple (35 arrays, copied by value) to a call made once per trap costs more
+# than the work itself.
 @njit(cache=True)
-def _unlink(st, node: int) -> None:  # pragma: no cover - numba
+def _unlink(head, nxt, prv, n_idx, pool, sc, node: int) -> None:  # pragma: no cover - numba
     """Take ``node`` out of its trap's crosser list and free it."""
-    head, nxt, prv, sc = st[_HEAD], st[_N_NEXT], st[_N_PREV], st[_SC]
     n, p = nxt[node], prv[node]
     if p >= 0:
         nxt[p] = n
     else:
-        head[st[_POOL][st[_N_IDX][node]]] = n
+        head[pool[n_idx[node]]] = n
     if n >= 0:
         prv[n] = p
     nxt[node] = sc[_FREE]
@@ -201,9 +203,8 @@ def _unlink(st, node: int) -> None:  # pragma: no cover - numba
 
 
 @njit(cache=True)
-def _link(st, k: int, v: int, at: int) -> int:  # pragma: no cover - numba
+def _link(head, nxt, prv, n_idx, n_walk, sc, k: int, v: int, at: int) -> int:  # pragma: no cover
     """A crosser node for walk ``k`` at pool position ``at`` (trap ``v``); -1 if full."""
-    sc, nxt, prv, head = st[_SC], st[_N_NEXT], st[_N_PREV], st[_HEAD]
     node = sc[_FREE]
     if node >= 0:
         sc[_FREE] = nxt[node]
@@ -213,8 +214,8 @@ def _link(st, k: int, v: int, at: int) -> int:  # pragma: no cover - numba
             sc[_ERROR] = _OVERFLOW
             return -1
         sc[_NODE_TOP] = node + 1
-    st[_N_WALK][node] = k
-    st[_N_IDX][node] = at
+    n_walk[node] = k
+    n_idx[node] = at
     prv[node] = -1
     nxt[node] = head[v]
     if head[v] >= 0:
@@ -233,11 +234,12 @@ def _set_path(st, k: int, path: np.ndarray) -> bool:  # pragma: no cover - numba
     if top + n > pool.shape[0] or sc[_C_TOP] + n > st[_CPOOL].shape[0]:
         sc[_ERROR] = _OVERFLOW
         return False
+    head, nxt, prv, n_idx, n_walk = st[_HEAD], st[_N_NEXT], st[_N_PREV], st[_N_IDX], st[_N_WALK]
     if flags[_SHARE]:
         off = st[_P_OFF][k]
         for i in range(off + 1, off + st[_P_LEN][k] - 1):
             if pnode[i] >= 0:
-                _unlink(st, pnode[i])
+                _unlink(head, nxt, prv, n_idx, pool, sc, pnode[i])
     pool[top : top + n] = path
     pnode[top : top + n] = -1
     st[_P_OFF][k] = top
@@ -245,7 +247,7 @@ def _set_path(st, k: int, path: np.ndarray) -> bool:  # pragma: no cover - numba
     sc[_P_TOP] = top + n
     if flags[_SHARE]:
         for i in range(top + 1, top + n - 1):
-            node = _link(st, k, pool[i], i)
+            node = _link(head, nxt, prv, n_idx, n_walk, sc, k, pool[i], i)
             if node < 0:
                 return False
             pnode[i] = node
@@ -274,9 +276,8 @@ def _set_path(st, k: int, path: np.ndarray) -> bool:  # pragma: no cover - numba
 
 
 @njit(cache=True)
-def _emit(st, path: np.ndarray) -> bool:  # pragma: no cover - numba
+def _emit(occ, mf, mo, sc, path: np.ndarray) -> bool:  # pragma: no cover - numba
     """One move along ``path`` (it must be clear)."""
-    occ, mf, mo, sc = st[_OCC], st[_MF], st[_MO], st[_SC]
     ok = path.shape[0] >= 2 and occ[path[0]] and not occ[path[-1]]
     for i in range(1, path.shape[0] - 1):
         if occ[path[i]]:
@@ -311,7 +312,7 @@ def _run_split(st, path: np.ndarray) -> bool:  # pragma: no cover - numba
     cuts[n] = path.shape[0] - 1
     n += 1
     for c in range(n - 2, -1, -1):
-        if not _emit(st, path[cuts[c] : cuts[c + 1] + 1]):
+        if not _emit(occ, st[_MF], st[_MO], st[_SC], path[cuts[c] : cuts[c + 1] + 1]):
             return False
     return True
 
@@ -573,7 +574,9 @@ def _start(st) -> bool:  # pragma: no cover - numba
         for k in range(n):
             off = st[_P_OFF][k]
             for i in range(off + 1, off + st[_P_LEN][k] - 1):
-                node = _link(st, k, pool[i], i)
+                node = _link(
+                    st[_HEAD], st[_N_NEXT], st[_N_PREV], st[_N_IDX], st[_N_WALK], sc, k, pool[i], i
+                )
                 if node < 0:
                     return False
                 pnode[i] = node
