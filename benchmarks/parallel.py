@@ -2,10 +2,11 @@
 
 For compact n x n targets centred in an L x L square array (L = round(1.44 n), as
 32 x 32 in 46 x 46) at 50 % loading, this runs ``parallel_compression`` and the
-sequential solvers ``lsap2`` and ``compression`` on the same shots and reports
-batches (transport cycles; one per move for sequential plans), atom moves,
-assembly time under the timing model (with and without the empty travel) and
-the fill, with power-law fits ``batches ~ N^a`` and ``time ~ N^b``.
+sequential solvers ``min_blocker`` (fewest moves), ``lsap2`` and ``compression``
+on the same shots and reports batches (transport cycles; one per move for
+sequential plans), atom moves, assembly time under the timing model (with and
+without the empty travel) and the fill, with power-law fits ``batches ~ N^a``
+and ``time ~ N^b``.
 
 Usage::
 
@@ -33,7 +34,7 @@ from tweezer_opt.models.plan import Plan
 from tweezer_opt.solvers.base import PlanningContext, Solver
 from tweezer_opt.solvers.registry import get_solver
 
-SEQUENTIAL = ("lsap2", "compression")
+SEQUENTIAL = ("min_blocker", "lsap2", "compression")
 SIZES = (10, 16, 22, 32, 46, 58, 70)
 
 
