@@ -581,9 +581,29 @@ def _start(st) -> bool:  # pragma: no cover - numba
                     return False
                 pnode[i] = node
     if flags[_PRECEDENCE]:
+        # the waiting walks whose holes each walk crosses (what _set_path computes)
+        pool, cpool, c_off, c_len, hole_of = (
+            st[_POOL],
+            st[_CPOOL],
+            st[_C_OFF],
+            st[_C_LEN],
+            st[_HOLE_OF],
+        )
+        top = sc[_C_TOP]
         for k in range(n):
-            if not _set_path(st, k, _path(st, k).copy()):
-                return False
+            off = st[_P_OFF][k]
+            c_off[k] = top
+            for i in range(off + 1, off + st[_P_LEN][k] - 1):
+                x = hole_of[pool[i]]
+                if x >= 0 and x != k:
+                    if top >= cpool.shape[0]:
+                        sc[_ERROR] = _OVERFLOW
+                        return False
+                    cpool[top] = x
+                    indeg[x] += 1
+                    top += 1
+            c_len[k] = top - c_off[k]
+        sc[_C_TOP] = top
         for k in range(n):
             if indeg[k] == 0 and not _heap_push(st[_HEAP_K], st[_HEAP_I], sc, _HEAP_N, key[k], k):
                 return False
