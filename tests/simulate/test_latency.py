@@ -87,3 +87,25 @@ def test_compare_table_and_rows_from_json(tmp_path) -> None:
     rows.write_text(__import__("json").dumps(after), encoding="utf-8")
     assert latency._load_rows(str(rows)) == after
     assert latency.main(["--rows", str(rows), "--no-docs"]) == 0
+
+
+def test_docs_from_saved_rows_write_table_and_plot(tmp_path) -> None:
+    rows = [
+        {"kind": k, "n": n, "solver": s, "n_targets": n, "n_traps": 2 * n, "median_ms": n / 100}
+        | {"p99_ms": 1.0, "first_ms": 1.0, "prepare_s": 0.1, "peak_rss_gb": 0.2, "moves": n / 2}
+        | {"shots": 3, "complete": 1.0, "invalid": 0}
+        for k in latency.KINDS
+        for n in (196, 1024)
+        for s in ("auto", "min_blocker")
+    ]
+    saved = tmp_path / "rows.json"
+    saved.write_text(__import__("json").dumps(rows), encoding="utf-8")
+    docs = tmp_path / "bench.md"
+    docs.write_text("# Benchmarks\n", encoding="utf-8")
+    argv = ["--rows", str(saved), "--baseline", str(saved), "--docs", str(docs)]
+    assert latency.main([*argv, "--note", "a note"]) == 0
+    text = docs.read_text(encoding="utf-8")
+    assert "a note" in text and "![median per-shot time versus N](img/latency.png)" in text
+    assert "| compact | 1024 | 2048 | auto |" in text and "Before → after" in text
+    png = (tmp_path / "img" / "latency.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"

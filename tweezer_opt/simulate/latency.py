@@ -343,8 +343,62 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_docs:
         from tweezer_opt.simulate.report import write_section
 
-        write_section(Path(args.docs), SECTION, _docs_text(args, table))
+        docs = Path(args.docs)
+        image = docs.parent / "img" / "latency.png"
+        plot_latency(rows, image, baseline=_load_rows(args.baseline) if args.baseline else None)
+        figure = f"![median per-shot time versus N](img/{image.name})\n\n"
+        write_section(docs, SECTION, _docs_text(args, figure + table))
     return 0
+
+
+def plot_latency(
+    rows: list[dict[str, Any]], path: Path, baseline: list[dict[str, Any]] | None = None
+) -> Path:
+    """Median per-shot time versus N, one panel per target kind, log-log.
+
+    Every solver that ran is a line; issue 10's targets for ``auto`` are black
+    crosses, and ``auto`` of ``baseline`` (a run before a change) a dashed grey line.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(KINDS), figsize=(4.2 * len(KINDS), 3.8), sharey=True)
+    for ax, kind in zip(axes, KINDS, strict=True):
+        for solver in SOLVERS:
+            pts = sorted(
+                (r.get("n_targets", r["n"]), r["median_ms"])
+                for r in rows
+                if r["kind"] == kind and r["solver"] == solver and "median_ms" in r
+            )
+            if pts:
+                n, ms = zip(*pts, strict=True)
+                style = {"lw": 2.2, "color": "k"} if solver == "auto" else {"lw": 1.0}
+                ax.plot(n, ms, "o-", ms=3, label=solver, **style)
+        if baseline:
+            pts = sorted(
+                (r.get("n_targets", r["n"]), r["median_ms"])
+                for r in baseline
+                if r["kind"] == kind and r["solver"] == "auto" and "median_ms" in r
+            )
+            if pts:
+                n, ms = zip(*pts, strict=True)
+                ax.plot(n, ms, "--", color="0.6", label="auto before")
+        tn, tms = zip(*sorted(TARGETS_MS.items()), strict=True)
+        ax.plot(tn, tms, "x", color="k", ms=9, mew=2, label="issue 10 target")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(kind)
+        ax.set_xlabel("targets N")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("median ms per shot")
+    axes[-1].legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def _docs_text(args: argparse.Namespace, table: str) -> str:
