@@ -374,8 +374,9 @@ def plot_latency(
             )
             if pts:
                 n, ms = zip(*pts, strict=True)
-                style = {"lw": 2.2, "color": "k"} if solver == "auto" else {"lw": 1.0}
-                ax.plot(n, ms, "o-", ms=3, label=solver, **style)
+                colour = "k" if solver == "auto" else f"C{SOLVERS.index(solver)}"
+                width = 2.2 if solver == "auto" else 1.0
+                ax.plot(n, ms, "o-", ms=3, lw=width, color=colour, label=solver)
         if baseline:
             pts = sorted(
                 (r.get("n_targets", r["n"]), r["median_ms"])
@@ -393,7 +394,7 @@ def plot_latency(
         ax.set_xlabel("targets N")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("median ms per shot")
-    axes[-1].legend(fontsize=7, loc="upper left")
+    axes[0].legend(fontsize=7, loc="upper left")  # compact: every solver ran there
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
