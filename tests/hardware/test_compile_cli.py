@@ -144,3 +144,15 @@ def test_compile_checks_the_calibrated_tone_spacing(config_file, tmp_path, capsy
     assert main([*args, "--iterations", "5"]) == 2
     err = capsys.readouterr().err
     assert "min_tone_spacing_um" in err and "at least 6 um apart" in err
+
+
+def test_compile_a_parallel_plan_with_nothing_to_move(tmp_path) -> None:
+    from tweezer_opt import Layout, Planner
+    from tweezer_opt.hardware.export import compile_to_dir
+
+    layout = Layout.from_lattice("square", 6, 6, target={"shape": "compact", "rows": 4, "cols": 4})
+    plan = Planner(layout, "parallel_compression").plan(np.ones(layout.n_traps, dtype=bool))
+    assert plan.batches == [] and plan.moves == []
+    summary = compile_to_dir(layout, plan, tmp_path / "out", iterations=2)
+    assert summary["n_moves"] == 0 and summary["aod_programs"] == 1
+    assert (tmp_path / "out" / "aod_program.npz").is_file()

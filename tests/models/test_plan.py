@@ -118,3 +118,18 @@ def test_build_makes_the_same_moves_as_model_construct() -> None:
     )
     assert plan.moves[0].path == [0, 1, 2] and type(plan.moves[0].path[0]) is int
     assert plan.total_distance_um == 10.0 and plan.status == "complete"
+
+
+def test_build_copies_the_paths_it_is_given() -> None:
+    pos = np.array([[0.0, 0.0], [5.0, 0.0], [10.0, 0.0]])
+    paths = [[0, 1, 2]]
+    plan = Plan.build(
+        paths,
+        solver="x",
+        positions_um=pos,
+        target_mask=np.array([False, False, True]),
+        occupied=np.array([True, False, False]),
+        final_occupied=np.array([False, False, True]),
+    )
+    paths[0].append(1)
+    assert plan.moves[0].path == [0, 1, 2]

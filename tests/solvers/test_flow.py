@@ -121,3 +121,23 @@ def test_bad_input_is_refused():
         transport_walks(bgraph, rev, np.zeros(m - 1), np.array([0]), np.array([1]))
     with pytest.raises(InvalidOptionsError, match=r"traps \[1\] are both holes and atoms"):
         transport_walks(bgraph, rev, np.zeros(m), np.array([0, 1]), np.array([1]))
+
+
+def test_more_bad_input_is_refused():
+    layout = LAYOUTS[0]
+    bgraph, rev, _ = setup(layout)
+    m = layout.n_traps
+    inf = np.zeros(m)
+    inf[4] = np.inf
+    with pytest.raises(InvalidOptionsError, match="finite non-negative integers"):
+        transport_walks(bgraph, rev, inf, np.array([0]), np.array([1]))
+    with pytest.raises(InvalidOptionsError, match=r"holes must be trap indices in \[0, "):
+        transport_walks(bgraph, rev, np.zeros(m), np.array([-1]), np.array([1]))
+    with pytest.raises(InvalidOptionsError, match="atoms must be trap indices"):
+        transport_walks(bgraph, rev, np.zeros(m), np.array([0]), np.array([m]))
+    with pytest.raises(InvalidOptionsError, match=r"scale must be an integer >= 0, got 0\.5"):
+        transport_walks(bgraph, rev, np.zeros(m), np.array([0]), np.array([1]), scale=0.5)
+    with pytest.raises(InvalidOptionsError, match="hop_cost must be an integer"):
+        transport_walks(bgraph, rev, np.zeros(m), np.array([0]), np.array([1]), hop_cost=-1)
+    with pytest.raises(InvalidOptionsError, match="too large for exact integer costs"):
+        transport_walks(bgraph, rev, np.full(m, 2.0**50), np.array([0]), np.array([1]), scale=4)

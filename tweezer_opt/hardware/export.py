@@ -77,10 +77,12 @@ def compile_to_dir(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report = timing_report(layout, plan, cal, include_travel=include_travel)
-    if plan.batches is not None:
+    batched = bool(plan.batches)
+    if batched:
         programs = compile_batches(layout, plan, cal, include_travel=include_travel)
-    else:
-        programs = [compile_plan(layout, plan, cal, include_travel=include_travel)]
+    else:  # a sequential plan, or a parallel one with nothing to move
+        single = plan if plan.batches is None else plan.model_copy(update={"batches": None})
+        programs = [compile_plan(layout, single, cal, include_travel=include_travel)]
     program = programs[0]
     t0 = time.perf_counter()
     hologram = compute_hologram(layout, cal, iterations=iterations)
@@ -89,7 +91,7 @@ def compile_to_dir(
     files = {
         "hologram_png": hologram.save_png(out / "hologram.png"),
         "hologram_npz": hologram.save_npz(out / "hologram.npz"),
-        "aod_program": _save_programs(out, programs, plan.batches is not None, waveform_s),
+        "aod_program": _save_programs(out, programs, batched, waveform_s),
         "trajectory_png": out / "trajectory.png",
         "trajectory_start_png": out / "trajectory_start.png",
         "hologram_focal_plane_png": out / "hologram_focal_plane.png",

@@ -64,7 +64,7 @@ def _unchecked_move(
 
     Sets exactly the attributes ``model_construct`` sets on a model without
     defaults, extras or private attributes (``tests/models/test_plan.py`` checks
-    that the two agree). ``path`` must be a list of Python ints.
+    that the two agree). ``path`` must be a list of Python ints owned by the move.
     """
     move = _new(Move)
     _set(move, "__dict__", {"path": path})
@@ -141,7 +141,7 @@ class Plan(BaseModel):
             details: Extra solver information.
             batches: Multi-tone transport cycles performing ``paths`` in order.
         """
-        lists = [p if type(p) is list else [int(i) for i in p] for p in paths]
+        lists = [[*map(int, p)] for p in paths]  # fresh lists of Python ints
         moves = [_unchecked_move(p) for p in lists]
         distance = 0.0
         if paths:

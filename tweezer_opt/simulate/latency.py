@@ -365,8 +365,10 @@ def plot_latency(
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, len(KINDS), figsize=(4.2 * len(KINDS), 3.8), sharey=True)
+    # built-in solvers first (fixed colours), then any other solver that ran
+    names = [*SOLVERS, *sorted({r["solver"] for r in rows} - set(SOLVERS))]
     for ax, kind in zip(axes, KINDS, strict=True):
-        for solver in SOLVERS:
+        for solver in names:
             pts = sorted(
                 (r.get("n_targets", r["n"]), r["median_ms"])
                 for r in rows
@@ -374,7 +376,7 @@ def plot_latency(
             )
             if pts:
                 n, ms = zip(*pts, strict=True)
-                colour = "k" if solver == "auto" else f"C{SOLVERS.index(solver)}"
+                colour = "k" if solver == "auto" else f"C{names.index(solver) % 10}"
                 width = 2.2 if solver == "auto" else 1.0
                 ax.plot(n, ms, "o-", ms=3, lw=width, color=colour, label=solver)
         if baseline:

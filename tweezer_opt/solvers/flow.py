@@ -115,16 +115,34 @@ def transport_walks(
     """
     m = bgraph.n_traps
     cost = np.asarray(node_cost)
-    if cost.shape != (m,) or (cost.size and (cost.min() < 0 or np.any(cost != np.round(cost)))):
+    finite = bool(np.all(np.isfinite(cost))) if cost.size else True
+    if (
+        cost.shape != (m,)
+        or not finite
+        or (cost.size and (cost.min() < 0 or np.any(cost != np.round(cost))))
+    ):
         raise InvalidOptionsError(
-            f"node_cost must be {m} non-negative integers (one per trap), got shape "
+            f"node_cost must be {m} finite non-negative integers (one per trap), got shape "
             f"{cost.shape} with values in [{cost.min() if cost.size else 0}, "
             f"{cost.max() if cost.size else 0}]"
         )
-    if scale < 0 or hop_cost < 0:
+    for name, value in (("scale", scale), ("hop_cost", hop_cost)):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+            raise InvalidOptionsError(f"{name} must be an integer >= 0, got {value!r}")
+    # every walk cost, and every potential, must stay far inside int64
+    worst = (float(cost.max()) * int(scale) + int(hop_cost)) * max(m, 1) if cost.size else 0.0
+    if worst * max(m, 1) >= 2.0**60:
         raise InvalidOptionsError(
-            f"scale and hop_cost must be >= 0, got scale={scale!r}, hop_cost={hop_cost!r}"
+            f"node_cost * scale (up to {float(cost.max()) * int(scale):g}) is too large for "
+            f"exact integer costs on {m} traps; expected at most about 2**60 / M**2"
         )
+    for name, traps in (("holes", holes), ("atoms", atoms)):
+        idx = np.asarray(traps)
+        if idx.size and (idx.dtype.kind not in "iu" or int(idx.min()) < 0 or int(idx.max()) >= m):
+            raise InvalidOptionsError(
+                f"{name} must be trap indices in [0, {m}), got values in "
+                f"[{idx.min()}, {idx.max()}] of dtype {idx.dtype}"
+            )
     weight = cost.astype(np.int64) * int(scale) + int(hop_cost)
     supply = np.zeros(m, dtype=np.bool_)
     supply[np.asarray(holes, dtype=np.int64)] = True

@@ -514,6 +514,17 @@ def _add_walk(st, path: np.ndarray) -> bool:  # pragma: no cover - numba
 
 
 @njit(cache=True)
+def _give_up(st, k: int) -> int:  # pragma: no cover - numba
+    """Walk ``k`` found nothing to fill its hole with: drop it, leave the hole."""
+    old = _path(st, k)
+    if st[_OWNER][old[-1]] == k:
+        st[_OWNER][old[-1]] = -1
+    st[_HOLE_OF][old[0]] = -1
+    st[_DONE][k] = True
+    return 0 if _set_path(st, k, old[:1].copy()) else -1
+
+
+@njit(cache=True)
 def _run_one(st, k: int, uncross: bool) -> int:  # pragma: no cover - numba
     """Run walk ``k``; returns the number of walks it added (-1: stop, see ``sc[_ERROR]``)."""
     sc, done, stale, owner, hole_of = st[_SC], st[_DONE], st[_STALE], st[_OWNER], st[_HOLE_OF]
@@ -524,8 +535,7 @@ def _run_one(st, k: int, uncross: bool) -> int:  # pragma: no cover - numba
     if stale[k]:
         path = _reroute(st, k, path)
     if path.shape[0] == 0:  # nothing reachable any more: leave the hole
-        done[k] = True
-        return 0
+        return _give_up(st, k)
     path = _take_first_source(st, path)
     refilled = False
     for i in range(1, path.shape[0] - 1):
@@ -536,8 +546,7 @@ def _run_one(st, k: int, uncross: bool) -> int:  # pragma: no cover - numba
     if refilled:
         path = _reroute(st, k, path)
         if path.shape[0] == 0:
-            done[k] = True
-            return 0
+            return _give_up(st, k)
         path = _take_first_source(st, path)
     if sc[_ERROR]:
         return -1
@@ -808,6 +817,11 @@ def _steps_entry(
 
 class WalkRunner:
     """Runs assigned walks as chain shifts (see the module docstring).
+
+    The walks are taken as given (not checked): each must run along move-graph
+    edges, without repeating a trap, from a distinct empty target (its hole) to
+    a distinct occupied trap (its atom). A move that is not clear when its turn
+    comes raises ``AssertionError`` (a broken precondition or a bug).
 
     Args:
         bgraph: The directed move graph.
