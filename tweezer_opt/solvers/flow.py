@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tweezer_opt.errors import InvalidOptionsError
+from tweezer_opt.solvers.heaps import heap_pop, heap_push
 from tweezer_opt.solvers.routing import BlockerGraph
 
 try:
@@ -398,30 +399,10 @@ def _search_heap_py(
         dist[v] = 0
         touched[n_touched] = v
         n_touched += 1
-        heap_d[n] = 0
-        heap_v[n] = v
-        n += 1
+        n = heap_push(heap_d, heap_v, n, 0, v)
     reach = _INF
     while n > 0:
-        d = heap_d[0]
-        u = heap_v[0]
-        n -= 1
-        ld = heap_d[n]
-        lv = heap_v[n]
-        i = 0
-        while True:
-            c = 2 * i + 1
-            if c >= n:
-                break
-            if c + 1 < n and heap_d[c + 1] < heap_d[c]:
-                c += 1
-            if heap_d[c] >= ld:
-                break
-            heap_d[i] = heap_d[c]
-            heap_v[i] = heap_v[c]
-            i = c
-        heap_d[i] = ld
-        heap_v[i] = lv
+        d, u, n = heap_pop(heap_d, heap_v, n)
         if done[u]:
             continue
         if d > reach:
@@ -441,17 +422,7 @@ def _search_heap_py(
                     touched[n_touched] = v
                     n_touched += 1
                 dist[v] = nd
-                j = n
-                n += 1
-                while j > 0:
-                    p = (j - 1) // 2
-                    if heap_d[p] <= nd:
-                        break
-                    heap_d[j] = heap_d[p]
-                    heap_v[j] = heap_v[p]
-                    j = p
-                heap_d[j] = nd
-                heap_v[j] = v
+                n = heap_push(heap_d, heap_v, n, nd, v)
     return reach, n_touched
 
 

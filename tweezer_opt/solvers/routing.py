@@ -33,6 +33,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from tweezer_opt.geometry.graph import MoveGraph
+from tweezer_opt.solvers.heaps import heap_pop, heap_push
 
 try:  # compiled kernel: ~10x faster than scipy's dijkstra on these small graphs
     from numba import njit
@@ -199,30 +200,9 @@ def _dijkstra_many_py(
         prv = pred[row]
         src = starts[row]
         dist[src] = 0.0
-        n = 1
-        heap_d[0] = 0.0
-        heap_v[0] = src
+        n = heap_push(heap_d, heap_v, 0, 0.0, src)
         while n > 0:
-            d = heap_d[0]
-            u = heap_v[0]
-            n -= 1
-            # pop: move the last item to the root and sift down
-            ld = heap_d[n]
-            lv = heap_v[n]
-            i = 0
-            while True:
-                c = 2 * i + 1
-                if c >= n:
-                    break
-                if c + 1 < n and heap_d[c + 1] < heap_d[c]:
-                    c += 1
-                if heap_d[c] >= ld:
-                    break
-                heap_d[i] = heap_d[c]
-                heap_v[i] = heap_v[c]
-                i = c
-            heap_d[i] = ld
-            heap_v[i] = lv
+            d, u, n = heap_pop(heap_d, heap_v, n)
             if done[u]:
                 continue
             done[u] = True
@@ -232,18 +212,7 @@ def _dijkstra_many_py(
                 if nd < dist[v] and nd <= limit:
                     dist[v] = nd
                     prv[v] = u
-                    # push and sift up
-                    i = n
-                    n += 1
-                    while i > 0:
-                        p = (i - 1) // 2
-                        if heap_d[p] <= nd:
-                            break
-                        heap_d[i] = heap_d[p]
-                        heap_v[i] = heap_v[p]
-                        i = p
-                    heap_d[i] = nd
-                    heap_v[i] = v
+                    n = heap_push(heap_d, heap_v, n, nd, v)
     return cost, pred
 
 

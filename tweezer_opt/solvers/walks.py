@@ -653,166 +653,27 @@ def _steps(st, max_steps: int) -> None:  # pragma: no cover - numba
         sc[_WAITING] += added - 1
 
 
-# The entry points take the state as separate arguments: a tuple of 35 arrays
+# The entry point takes the state as separate arguments: a tuple of 35 arrays
 # is slow to type-check at the Python boundary (~0.3 ms a call).
+# fmt: off
 @njit(cache=True)
-def _start_entry(
-    a0,
-    a1,
-    a2,
-    a3,
-    a4,
-    a5,
-    a6,
-    a7,
-    a8,
-    a9,
-    a10,
-    a11,
-    a12,
-    a13,
-    a14,
-    a15,
-    a16,
-    a17,
-    a18,
-    a19,
-    a20,
-    a21,
-    a22,
-    a23,
-    a24,
-    a25,
-    a26,
-    a27,
-    a28,
-    a29,
-    a30,
-    a31,
-    a32,
-    a33,
-    a34,
-) -> bool:  # pragma: no cover - numba
-    return _start(
-        (
-            a0,
-            a1,
-            a2,
-            a3,
-            a4,
-            a5,
-            a6,
-            a7,
-            a8,
-            a9,
-            a10,
-            a11,
-            a12,
-            a13,
-            a14,
-            a15,
-            a16,
-            a17,
-            a18,
-            a19,
-            a20,
-            a21,
-            a22,
-            a23,
-            a24,
-            a25,
-            a26,
-            a27,
-            a28,
-            a29,
-            a30,
-            a31,
-            a32,
-            a33,
-            a34,
-        )
-    )
-
-
-@njit(cache=True)
-def _steps_entry(
-    a0,
-    a1,
-    a2,
-    a3,
-    a4,
-    a5,
-    a6,
-    a7,
-    a8,
-    a9,
-    a10,
-    a11,
-    a12,
-    a13,
-    a14,
-    a15,
-    a16,
-    a17,
-    a18,
-    a19,
-    a20,
-    a21,
-    a22,
-    a23,
-    a24,
-    a25,
-    a26,
-    a27,
-    a28,
-    a29,
-    a30,
-    a31,
-    a32,
-    a33,
+def _entry(
+    a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15, a16, a17,
+    a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31, a32, a33,
     a34,
     max_steps,
 ) -> None:  # pragma: no cover - numba
-    _steps(
-        (
-            a0,
-            a1,
-            a2,
-            a3,
-            a4,
-            a5,
-            a6,
-            a7,
-            a8,
-            a9,
-            a10,
-            a11,
-            a12,
-            a13,
-            a14,
-            a15,
-            a16,
-            a17,
-            a18,
-            a19,
-            a20,
-            a21,
-            a22,
-            a23,
-            a24,
-            a25,
-            a26,
-            a27,
-            a28,
-            a29,
-            a30,
-            a31,
-            a32,
-            a33,
-            a34,
-        ),
-        max_steps,
+    """``max_steps < 0``: :func:`_start`; else :func:`_steps` up to ``max_steps`` walks."""
+    st = (
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15, a16,
+        a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31,
+        a32, a33, a34,
     )
+    if max_steps < 0:
+        _start(st)
+    else:
+        _steps(st, max_steps)
+# fmt: on
 
 
 class WalkRunner:
@@ -940,7 +801,7 @@ class WalkRunner:
             self._flags,
         )
         self._taken = 0
-        _start_entry(*self.state)
+        _entry(*self.state, -1)
 
     @property
     def waiting(self) -> int:
@@ -966,7 +827,7 @@ class WalkRunner:
         done_before = self._taken
         target = int(self.state[_SC][_STEPS]) + int(max_walks)
         while True:
-            _steps_entry(*self.state, target - int(self.state[_SC][_STEPS]))
+            _entry(*self.state, target - int(self.state[_SC][_STEPS]))
             error = int(self.state[_SC][_ERROR])
             if error != _OVERFLOW:
                 break
