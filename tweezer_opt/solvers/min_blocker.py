@@ -82,10 +82,13 @@ free atoms cost 0: plain chain shifts)
 ``alpha=2`` and ``tie_weight=1e-4`` change nothing once the handover is in
 (they mattered only without it). Restricting the assignment to each hole's
 nearest free atoms (``blocker_paths(max_goals=...)``) was faster but much worse
-(c14 0.70 N with 16 candidates) when the greedy fill served what it left. The
-default now (issue 10, ``candidates=16``) keeps each search to its 16 cheapest
-partners, matches on those pairs with a dummy partner per start (so the
-matching is always full) and gives the starts left further rounds among the
+(c14 0.70 N with 16 candidates) when the greedy fill served what it left. On
+lattices the default now (issue 10, ``transport=True``) solves the assignment
+exactly as a min-cost flow (:mod:`~tweezer_opt.solvers.flow`); with
+``transport=False`` (or where the flow does not apply), ``candidates=16`` keeps
+each search to its 16 cheapest partners, matches on those pairs with a dummy
+partner per start (so the matching is always full) and gives the starts left
+further rounds among the
 partners left: on 100 loadings the mean moves against the all-pairs
 assignment were c14 106.02 / 106.03, random 96.74 / 96.74, staggered
 102.88 / 102.85, and 576.3 / 576.7 on c32 in 45x45 (10 loadings), at
@@ -164,8 +167,8 @@ class MinBlockerOptions(DeadlineOptions):
             cost is then ``blockers + distance_weight * hops`` in integer
             units); otherwise ``candidates`` decides.
         candidates: Without ``transport``: partners (free atoms, or holes when
-            searching from the atoms) each search stops at, cheapest first; the assignment is a
-            matching on those pairs (dense LSAP when small, else
+            searching from the atoms) each search stops at, cheapest first; the
+            assignment is a matching on those pairs (dense LSAP when small, else
             ``min_weight_full_bipartite_matching``), and starts it cannot serve
             get further rounds with 4x the candidates among the partners left,
             then the dense assignment. 0: always the all-pairs assignment.
@@ -173,7 +176,8 @@ class MinBlockerOptions(DeadlineOptions):
             ``tie_weight``; otherwise the all-pairs path runs.
         deadline_ms: Per-shot time budget (see
             :class:`~tweezer_opt.solvers.base.DeadlineOptions`); checked before
-            the assignment and between walks (one chain shift is never cut).
+            the assignment and every 16 walks (the assignment and a walk are
+            never cut).
     """
 
     assignment: Literal["lsap", "greedy"] = "lsap"
