@@ -14,11 +14,12 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from tweezer_opt.checks.collisions import check_plan
-from tweezer_opt.config import SolverConfig, load_config, override
+from tweezer_opt.config import Config, SolverConfig, load_config, override
 from tweezer_opt.errors import TweezerOptError
 from tweezer_opt.hardware.timing import timing_report
 from tweezer_opt.planner import Planner
@@ -28,12 +29,23 @@ from tweezer_opt.solvers.registry import available_solvers, get_solver
 __all__ = ["build_parser", "main"]
 
 
+def _solver_options(config: Config, solver_cfg: SolverConfig) -> dict[str, Any]:
+    """The configured options, plus the calibrated minimum tone spacing for a
+    solver that plans multi-tone batches and was not given one."""
+    options = dict(solver_cfg.options)
+    spacing = config.calibration.aod.min_tone_spacing_um
+    fields = get_solver(solver_cfg.name).Options.model_fields
+    if spacing is not None and "min_tone_spacing_um" in fields:
+        options.setdefault("min_tone_spacing_um", spacing)
+    return options
+
+
 def _cmd_plan(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     solver_cfg = SolverConfig(name=args.solver) if args.solver else config.solver
     loading = override(config.loading, shots=args.shots, seed=args.seed)
     layout = config.build_layout()
-    planner = Planner(layout, solver_cfg.name, **solver_cfg.options)
+    planner = Planner(layout, solver_cfg.name, **_solver_options(config, solver_cfg))
     rng = np.random.default_rng(loading.seed)
     source = args.config or "built-in default"
     print(
@@ -132,7 +144,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         seed=run.seed,
         workers=run.workers,
         scheduler=run.scheduler,
-        solver_options=solver_cfg.options,
+        solver_options=_solver_options(config, solver_cfg),
         calibration=config.calibration,
         progress=False if args.no_progress else None,
     )

@@ -156,3 +156,15 @@ def test_compile_a_parallel_plan_with_nothing_to_move(tmp_path) -> None:
     summary = compile_to_dir(layout, plan, tmp_path / "out", iterations=2)
     assert summary["n_moves"] == 0 and summary["aod_programs"] == 1
     assert (tmp_path / "out" / "aod_program.npz").is_file()
+
+
+def test_plan_uses_the_calibrated_tone_spacing(tmp_path, capsys):
+    wide = tmp_path / "wide.toml"
+    wide.write_text(CONFIG + "\n[calibration.aod]\nmin_tone_spacing_um = 6.0\n", encoding="utf-8")
+    plan_path = tmp_path / "plan.json"
+    args = ["plan", str(wide), "--solver", "parallel_compression", "--out", str(plan_path)]
+    assert main(args) == 0
+    assert "'min_tone_spacing_um': 6.0" in capsys.readouterr().out
+    # planned with the calibrated spacing, so it compiles under that calibration
+    args = ["compile", str(wide), "--plan", str(plan_path), "--out", str(tmp_path / "c")]
+    assert main([*args, "--iterations", "2"]) == 0
