@@ -31,7 +31,9 @@ def min_distance_from(points: np.ndarray, index: np.ndarray) -> float:
     return float(d[:, 1].min())
 
 
-CASES = [(60, 5.0, 0), (90, 4.0, 1), (140, 6.0, 2), (200, 4.5, 3), (200, 8.0, 4)]
+# (61, 4.5, 18): a clear target-target edge kept out of the Delaunay triangulation by a
+# reservoir trap in its diametral circle left target 5 cut off (found by hypothesis)
+CASES = [(60, 5.0, 0), (90, 4.0, 1), (140, 6.0, 2), (200, 4.5, 3), (200, 8.0, 4), (61, 4.5, 18)]
 
 
 @pytest.mark.parametrize(("n", "radius", "seed"), CASES)

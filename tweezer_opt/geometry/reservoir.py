@@ -36,7 +36,9 @@ generated in three stages and appended after them:
    target, cutting it (alone, or with its own reservoir trap) off the rest of
    the move graph. For each target outside the largest connected component, the
    edge towards that component from the targets' own pruned Delaunay graph with
-   the fewest blocking reservoir traps is freed by removing those traps; the
+   the fewest blocking reservoir traps (within the passing distance of the edge,
+   or inside its diametral circle, which would keep a clear edge out of the
+   Delaunay triangulation of all traps) is freed by removing those traps; the
    periphery is regrown keeping clear of the freed edges, and this repeats (at
    most 6 rounds) until every target is in the largest component or nothing
    more can be freed. Periphery traps left in a component without any target
@@ -383,10 +385,11 @@ def _repair(
     its edges in the pruned Delaunay graph of the targets alone that lead into
     that component,
     the one blocked by the fewest reservoir traps (ties: the first in sorted edge
-    order) and removes those blockers.
-    Removing traps never removes a Delaunay edge between the remaining ones, so
-    the freed edge reappears in the move graph; the periphery is then regrown
-    around it.
+    order) and removes those blockers: the traps within the passing distance of
+    the edge and those inside its diametral circle, so that the edge is clear
+    and a Gabriel edge of the remaining traps (hence in their Delaunay
+    triangulation, i.e. in the move graph); the periphery is then regrown around
+    it.
 
     Returns:
         (mask of the cell traps to keep or None when every target is in the
@@ -415,6 +418,11 @@ def _repair(
             continue
         a, b = positions[mine[:, 0]], positions[mine[:, 1]]
         blockers = _seg_dist(a, b, reservoir) < limit  # (R, E)
+        # a clear edge can still be missing from the Delaunay triangulation of all
+        # traps; with its diametral circle empty too it is a Gabriel edge, so it is
+        mid, half = 0.5 * (a + b), 0.5 * np.hypot(*(b - a).T)
+        inside = np.hypot(*(reservoir[:, None, :] - mid[None, :, :]).transpose(2, 0, 1))
+        blockers |= inside < half[None, :] * (1 - DISTANCE_RTOL)
         counts = blockers.sum(axis=0)
         best = int(np.argmin(counts))
         if counts[best] == 0:
