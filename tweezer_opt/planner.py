@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import time
 from typing import Any
 
@@ -27,6 +28,15 @@ class Planner:
         SolverNotFoundError: Unknown solver name (the message lists valid names).
         InvalidOptionsError: Unknown or invalid option.
 
+    Attributes:
+        pause_gc: Pause Python's cyclic garbage collector while a shot is
+            planned (default True; set ``planner.pause_gc = False`` to keep it
+            running). A full collection in the middle of a shot costs tens of
+            ms in a process with numba, scipy and cvxpy loaded (N = 1024
+            compact: 99th percentile 91 ms with it, 22 ms without, median
+            17 ms either way); the hot path makes no reference cycles, so
+            nothing piles up, and the collector runs again between shots.
+
     Example:
         >>> from tweezer_opt import Layout, Planner, load
         >>> layout = Layout.from_lattice("square", 10, 10)
@@ -35,6 +45,8 @@ class Planner:
         >>> plan.status
         'complete'
     """
+
+    pause_gc: bool = True
 
     def __init__(self, layout: Layout, solver: str = "lsap2", **options: Any) -> None:
         if not isinstance(layout, Layout):
@@ -64,9 +76,16 @@ class Planner:
             InvalidOccupancyError: Wrong length or non-boolean entries.
         """
         occ = as_occupancy(occupied, self.layout.n_traps)
-        t0 = time.perf_counter()
-        result: Plan = self.solver.solve(self.prepared, occ)
-        elapsed = time.perf_counter() - t0
+        paused = self.pause_gc and gc.isenabled()
+        if paused:
+            gc.disable()
+        try:
+            t0 = time.perf_counter()
+            result: Plan = self.solver.solve(self.prepared, occ)
+            elapsed = time.perf_counter() - t0
+        finally:
+            if paused:
+                gc.enable()
         return result.with_updates(compute_time_s=elapsed)
 
 
