@@ -426,6 +426,27 @@ def _search_one_py(
     return nt, maxh
 
 
+def _search_state_py(
+    m: int, n_arcs: int
+) -> tuple[
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]:  # pragma: no cover - compiled by numba
+    """Clean work arrays for repeated :func:`_search_one_py` calls on an M-trap graph:
+    bucket entries (node, next), bucket heads, best (blockers, hops), settled,
+    predecessor and touched traps."""
+    pool = n_arcs + 2
+    node = np.empty(pool, dtype=np.int64)
+    nxt_entry = np.empty(pool, dtype=np.int64)
+    head = np.full((2, m + 2), -1, dtype=np.int64)
+    big = np.iinfo(np.int64).max
+    best_b = np.full(m, big, dtype=np.int64)
+    best_h = np.full(m, big, dtype=np.int64)
+    settled = np.zeros(m, dtype=np.bool_)
+    pred = np.full(m, -9999, dtype=np.int64)
+    touched = np.empty(m + 1, dtype=np.int64)
+    return node, nxt_entry, head, best_b, best_h, settled, pred, touched
+
+
 def _reset_py(
     nt: int,
     maxh: int,
@@ -469,16 +490,9 @@ def _bucket_topk_py(
     offsets = np.zeros(s * k + 1, dtype=np.int64)
     flat = np.empty(max(64, 16 * s * k), dtype=np.int64)
     used = 0
-    pool = indices.shape[0] + 2
-    node = np.empty(pool, dtype=np.int64)
-    nxt_entry = np.empty(pool, dtype=np.int64)
-    head = np.full((2, m + 2), -1, dtype=np.int64)
-    big = np.iinfo(np.int64).max
-    best_b = np.full(m, big, dtype=np.int64)
-    best_h = np.full(m, big, dtype=np.int64)
-    settled = np.zeros(m, dtype=np.bool_)
-    pred = np.full(m, -9999, dtype=np.int64)
-    touched = np.empty(m + 1, dtype=np.int64)
+    node, nxt_entry, head, best_b, best_h, settled, pred, touched = _search_state(
+        m, indices.shape[0]
+    )
     for row in range(s):
         src = starts[row]
         nt, maxh = _search_one(
@@ -534,16 +548,9 @@ def _bucket_paths_py(
     """
     m = indptr.shape[0] - 1
     n = starts.shape[0]
-    pool = indices.shape[0] + 2
-    node = np.empty(pool, dtype=np.int64)
-    nxt_entry = np.empty(pool, dtype=np.int64)
-    head = np.full((2, m + 2), -1, dtype=np.int64)
-    big = np.iinfo(np.int64).max
-    best_b = np.full(m, big, dtype=np.int64)
-    best_h = np.full(m, big, dtype=np.int64)
-    settled = np.zeros(m, dtype=np.bool_)
-    pred = np.full(m, -9999, dtype=np.int64)
-    touched = np.empty(m + 1, dtype=np.int64)
+    node, nxt_entry, head, best_b, best_h, settled, pred, touched = _search_state(
+        m, indices.shape[0]
+    )
     no_goal = np.zeros(m, dtype=np.bool_)
     dummy_g = np.empty(1, dtype=np.int64)
     dummy_c = np.empty(1)
@@ -699,9 +706,10 @@ _bucket_many = njit(cache=True, nogil=True)(_bucket_many_py) if njit is not None
 
 if njit is not None:
     _search_one = njit(cache=True, nogil=True)(_search_one_py)
+    _search_state = njit(cache=True, nogil=True)(_search_state_py)
     _reset = njit(cache=True, nogil=True)(_reset_py)
     _bucket_topk = njit(cache=True, nogil=True)(_bucket_topk_py)
     _bucket_paths = njit(cache=True, nogil=True)(_bucket_paths_py)
 else:  # pragma: no cover - numba is a declared dependency
-    _search_one, _reset = _search_one_py, _reset_py
+    _search_one, _search_state, _reset = _search_one_py, _search_state_py, _reset_py
     _bucket_topk, _bucket_paths = _bucket_topk_py, _bucket_paths_py
