@@ -274,8 +274,7 @@ def _transport_py(
                     v = indices[e]
                     if level[v] >= 0:
                         continue
-                    w = -weight[u] if flow[reverse[e]] > 0 else weight[v]
-                    if w + pot[u] - pot[v] == 0:
+                    if _reduced(flow, reverse, weight, pot, e, u, v) == 0:
                         level[v] = level[u] + 1
                         queue[tail] = v
                         tail += 1
@@ -304,14 +303,15 @@ def _transport_py(
                         while cur[u] < indptr[u + 1]:
                             e = cur[u]
                             v = indices[e]
-                            if level[v] == level[u] + 1:
-                                w = -weight[u] if flow[reverse[e]] > 0 else weight[v]
-                                if w + pot[u] - pot[v] == 0:
-                                    stack_e[top] = e
-                                    top += 1
-                                    stack_v[top] = v
-                                    advanced = True
-                                    break
+                            if (
+                                level[v] == level[u] + 1
+                                and _reduced(flow, reverse, weight, pot, e, u, v) == 0
+                            ):
+                                stack_e[top] = e
+                                top += 1
+                                stack_v[top] = v
+                                advanced = True
+                                break
                             cur[u] += 1
                         if not advanced:
                             level[u] = -2  # dead end for this round
@@ -371,6 +371,22 @@ def _transport_py(
     return out[:used].copy(), offsets, total, phases
 
 
+def _reduced_py(
+    flow: np.ndarray,
+    reverse: np.ndarray,
+    weight: np.ndarray,
+    pot: np.ndarray,
+    e: int,
+    u: int,
+    v: int,
+) -> int:  # pragma: no cover - compiled by numba
+    """Reduced cost of the residual arc ``u -> v`` (CSR arc ``e``): cancelling flow
+    on ``v -> u`` when there is some (cost ``-weight[u]``, always the cheaper), else
+    pushing along ``u -> v`` (cost ``weight[v]``)."""
+    w = -weight[u] if flow[reverse[e]] > 0 else weight[v]
+    return w + pot[u] - pot[v]
+
+
 def _search_heap_py(
     indptr: np.ndarray,
     indices: np.ndarray,
@@ -414,9 +430,7 @@ def _search_heap_py(
             v = indices[e]
             if done[v]:
                 continue
-            # the residual arc u -> v: cancel flow on v -> u if there is some
-            w = -weight[u] if flow[reverse[e]] > 0 else weight[v]
-            nd = d + w + pot[u] - pot[v]
+            nd = d + _reduced(flow, reverse, weight, pot, e, u, v)
             if nd < dist[v]:
                 if dist[v] == _INF:
                     touched[n_touched] = v
@@ -483,8 +497,7 @@ def _search_buckets_py(
             v = indices[e]
             if done[v]:
                 continue
-            w = -weight[u] if flow[reverse[e]] > 0 else weight[v]
-            nd = key + w + pot[u] - pot[v]
+            nd = key + _reduced(flow, reverse, weight, pot, e, u, v)
             if nd < dist[v]:
                 if dist[v] == _INF:
                     touched[n_touched] = v
@@ -505,8 +518,10 @@ def _search_buckets_py(
 
 
 if njit is not None:
+    _reduced = njit(cache=True, nogil=True, inline="always")(_reduced_py)
     _search_heap = njit(cache=True, nogil=True)(_search_heap_py)
     _search_buckets = njit(cache=True, nogil=True)(_search_buckets_py)
     _transport = njit(cache=True, nogil=True)(_transport_py)
 else:  # pragma: no cover - numba is a declared dependency
-    _search_heap, _search_buckets, _transport = _search_heap_py, _search_buckets_py, _transport_py
+    _reduced, _search_heap = _reduced_py, _search_heap_py
+    _search_buckets, _transport = _search_buckets_py, _transport_py
