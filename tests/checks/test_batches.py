@@ -179,3 +179,17 @@ def test_bad_spacing_argument(grid):
     plan = make_plan(grid, occ, [], [])
     with pytest.raises(InvalidBatchError, match="min_tone_spacing_um must be a positive"):
         check_batches(grid, occ, plan, min_tone_spacing_um=0.0)
+
+
+def test_tone_faults_lists_order_then_spacing_per_axis() -> None:
+    from tweezer_opt.checks.batches import tone_faults
+
+    x = np.array([[0.0, 5.0, 7.0], [0.0, -1.0, 10.0]])  # waypoint 0: 2 um gap; 1: crossed
+    y = np.array([[0.0, 4.0], [0.0, 4.0 * (1 - 1e-12)]])  # within the rounding slack
+    faults = tone_faults(x, y, 4.0)
+    assert [(f.kind, f.axis, f.waypoint, f.tone) for f in faults] == [
+        ("tone_order", "x", 1, 0),
+        ("tone_spacing", "x", 0, 1),
+    ]
+    assert faults[0].gap_um == -1.0 and faults[1].gap_um == 2.0
+    assert tone_faults(x[:, :1], y[:, :1], 4.0) == []

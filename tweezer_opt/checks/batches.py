@@ -42,7 +42,15 @@ from tweezer_opt.models.layout import DISTANCE_RTOL, Layout
 from tweezer_opt.models.occupancy import as_occupancy
 from tweezer_opt.models.plan import Plan
 
-__all__ = ["BatchOutcome", "BatchViolation", "check_batch", "check_batches", "plan_batches"]
+__all__ = [
+    "BatchOutcome",
+    "BatchViolation",
+    "ToneFault",
+    "check_batch",
+    "check_batches",
+    "plan_batches",
+    "tone_faults",
+]
 
 BatchViolationKind = Literal[
     "tone_order",
@@ -102,6 +110,59 @@ def _trap_under(tree: cKDTree, points: np.ndarray) -> np.ndarray:
     return idx
 
 
+ToneFaultKind = Literal["tone_order", "tone_spacing"]
+
+
+@dataclass(frozen=True)
+class ToneFault:
+    """Two neighbouring tones of one axis that break the batch model at a waypoint.
+
+    Attributes:
+        kind: ``"tone_order"`` (not increasing: the tones would cross) or
+            ``"tone_spacing"`` (closer than the minimum tone spacing).
+        axis: ``"x"`` or ``"y"``.
+        waypoint: Waypoint index.
+        tone: Index of the first of the two tones (the other is ``tone + 1``).
+        gap_um: Their distance (<= 0 for ``tone_order``).
+    """
+
+    kind: ToneFaultKind
+    axis: str
+    waypoint: int
+    tone: int
+    gap_um: float
+
+
+def tone_faults(x: np.ndarray, y: np.ndarray, min_tone_spacing_um: float) -> list[ToneFault]:
+    """The tone rule of the batch model: neighbouring tones of each axis increase
+    and keep ``min_tone_spacing_um`` (rounding slack ``DISTANCE_RTOL``) at every
+    waypoint; tones move linearly in between, so the waypoints are the extremes.
+
+    Args:
+        x: (K, nx) x-tone positions per waypoint, um.
+        y: (K, ny) y-tone positions per waypoint, um.
+        min_tone_spacing_um: Least distance between neighbouring tones of one axis.
+
+    Returns:
+        Every fault: axis x before y, per axis the order faults before the
+        spacing ones, each in (waypoint, tone) order.
+    """
+    limit = min_tone_spacing_um * (1 - DISTANCE_RTOL)
+    out: list[ToneFault] = []
+    for axis, tones in (("x", x), ("y", y)):
+        if tones.shape[1] < 2:
+            continue
+        gap = np.diff(tones, axis=1)
+        kinds: tuple[tuple[ToneFaultKind, np.ndarray], ...] = (
+            ("tone_order", gap <= 0),
+            ("tone_spacing", (gap > 0) & (gap < limit)),
+        )
+        for kind, bad in kinds:
+            for k, i in zip(*np.nonzero(bad), strict=True):
+                out.append(ToneFault(kind, axis, int(k), int(i), float(gap[k, i])))
+    return out
+
+
 def check_batch(
     layout: Layout,
     occupied: np.ndarray,
@@ -148,12 +209,10 @@ def check_batch(
         )
 
     # --- tone order and spacing, per axis and waypoint
-    spacing_limit = min_tone_spacing_um * (1 - DISTANCE_RTOL)
-    for axis, tones in (("x", x), ("y", y)):
-        if tones.shape[1] < 2:
-            continue
-        gap = np.diff(tones, axis=1)
-        for k, i in zip(*np.nonzero(gap <= 0), strict=True):
+    for fault in tone_faults(x, y, min_tone_spacing_um):
+        axis, k, i = fault.axis, fault.waypoint, fault.tone
+        tones = x if axis == "x" else y
+        if fault.kind == "tone_order":
             report(
                 "tone_order",
                 (),
@@ -162,12 +221,12 @@ def check_batch(
                 f"({tones[k, i]:.6g} >= {tones[k, i + 1]:.6g} um): tones may not cross",
                 None,
             )
-        for k, i in zip(*np.nonzero((gap > 0) & (gap < spacing_limit)), strict=True):
+        else:
             report(
                 "tone_spacing",
                 (),
-                float(gap[k, i]),
-                f"{axis}-tones {i} and {i + 1} are {gap[k, i]:.4g} um apart at waypoint {k}, "
+                fault.gap_um,
+                f"{axis}-tones {i} and {i + 1} are {fault.gap_um:.4g} um apart at waypoint {k}, "
                 f"closer than the minimum tone spacing {min_tone_spacing_um:g} um",
                 None,
             )

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from tweezer_opt.checks.batches import tone_faults
 from tweezer_opt.errors import HardwareError, ToneSpacingError
 from tweezer_opt.hardware.aod import PROFILES, AodProgram
 from tweezer_opt.hardware.calibration import Calibration, TransportProfile
@@ -226,21 +227,19 @@ def check_tone_spacing(batches: Sequence[Batch], min_spacing_um: float) -> None:
     Raises:
         ToneSpacingError: The first offending batch, waypoint, axis and gap.
     """
-    limit = min_spacing_um * (1 - 1e-9)  # rounding slack
     for b, batch in enumerate(batches):
-        for axis, pos in zip(("x", "y"), batch.arrays(), strict=True):
-            if pos.shape[1] < 2:
-                continue
-            gaps = np.diff(pos, axis=1)
-            bad = np.argwhere(gaps < limit)
-            if bad.size:
-                k, i = (int(v) for v in bad[0])
-                raise ToneSpacingError(
-                    f"batch {b}, waypoint {k}: {axis}-tones {i} and {i + 1} are "
-                    f"{gaps[k, i]:.4g} um apart (at {pos[k, i]:.4g} and {pos[k, i + 1]:.4g} um); "
-                    f"expected increasing positions at least {min_spacing_um:g} um apart "
-                    "(calibration.aod.min_tone_spacing_um)"
-                )
+        x, y = batch.arrays()
+        faults = tone_faults(x, y, min_spacing_um)
+        if faults:  # the first by axis, waypoint and tone
+            f = min(faults, key=lambda t: (t.axis, t.waypoint, t.tone))
+            pos = x if f.axis == "x" else y
+            k, i = f.waypoint, f.tone
+            raise ToneSpacingError(
+                f"batch {b}, waypoint {k}: {f.axis}-tones {i} and {i + 1} are "
+                f"{f.gap_um:.4g} um apart (at {pos[k, i]:.4g} and {pos[k, i + 1]:.4g} um); "
+                f"expected increasing positions at least {min_spacing_um:g} um apart "
+                "(calibration.aod.min_tone_spacing_um)"
+            )
 
 
 def _padded_phases(n: int, n_tones: int) -> np.ndarray:
