@@ -55,6 +55,11 @@ def test_chunks_and_tiny_pools_give_the_same_moves(planner, seed):
     np.testing.assert_array_equal(chunked.occupied, whole.occupied)
     tiny = runner(planner, occ, pool_scale=0.01)  # every pool overflows at first
     assert tiny.step(1 << 40) == moves and tiny.rebuilds > 0
+    tiny_chunked = runner(planner, occ, pool_scale=0.01)  # overflows between chunks too
+    parts = []
+    while tiny_chunked.waiting:
+        parts += tiny_chunked.step(5)
+    assert parts == moves and tiny_chunked.rebuilds > 0
     # the input occupancy is not touched; the moves are valid and fill the target
     plan = Plan.from_paths(LAYOUT, occ, moves, "walks")
     assert check_plan(LAYOUT, occ, plan).valid

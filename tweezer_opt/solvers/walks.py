@@ -842,7 +842,9 @@ class WalkRunner:
             )
         sc, mf, mo = self.state[_SC], self.state[_MF], self.state[_MO]
         n = int(sc[_MO_N])
-        flat = mf[: sc[_MF_TOP]].tolist()
-        bounds = mo[: n + 1].tolist()
+        # only the moves this call emitted (chunked runs would otherwise convert
+        # every earlier move again)
+        bounds = (mo[done_before : n + 1] - mo[done_before]).tolist()
+        flat = mf[mo[done_before] : sc[_MF_TOP]].tolist()
         self._taken = n
-        return [flat[bounds[i] : bounds[i + 1]] for i in range(done_before, n)]
+        return [flat[bounds[i] : bounds[i + 1]] for i in range(n - done_before)]
