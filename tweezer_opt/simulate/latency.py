@@ -351,6 +351,15 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _medians(rows: list[dict[str, Any]], kind: str, solver: str) -> list[tuple[int, float]]:
+    """(N, median ms) of the rows of one target kind and solver that ran, by N."""
+    return sorted(
+        (r.get("n_targets", r["n"]), r["median_ms"])
+        for r in rows
+        if r["kind"] == kind and r["solver"] == solver and "median_ms" in r
+    )
+
+
 def plot_latency(
     rows: list[dict[str, Any]], path: Path, baseline: list[dict[str, Any]] | None = None
 ) -> Path:
@@ -369,22 +378,14 @@ def plot_latency(
     names = [*SOLVERS, *sorted({r["solver"] for r in rows} - set(SOLVERS))]
     for ax, kind in zip(axes, KINDS, strict=True):
         for solver in names:
-            pts = sorted(
-                (r.get("n_targets", r["n"]), r["median_ms"])
-                for r in rows
-                if r["kind"] == kind and r["solver"] == solver and "median_ms" in r
-            )
+            pts = _medians(rows, kind, solver)
             if pts:
                 n, ms = zip(*pts, strict=True)
                 colour = "k" if solver == "auto" else f"C{names.index(solver) % 10}"
                 width = 2.2 if solver == "auto" else 1.0
                 ax.plot(n, ms, "o-", ms=3, lw=width, color=colour, label=solver)
         if baseline:
-            pts = sorted(
-                (r.get("n_targets", r["n"]), r["median_ms"])
-                for r in baseline
-                if r["kind"] == kind and r["solver"] == "auto" and "median_ms" in r
-            )
+            pts = _medians(baseline, kind, "auto")
             if pts:
                 n, ms = zip(*pts, strict=True)
                 ax.plot(n, ms, "--", color="0.6", label="auto before")

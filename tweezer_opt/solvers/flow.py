@@ -131,8 +131,8 @@ def transport_walks(
         if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
             raise InvalidOptionsError(f"{name} must be an integer >= 0, got {value!r}")
     # every walk cost, and every potential, must stay far inside int64
-    worst = (float(cost.max()) * int(scale) + int(hop_cost)) * max(m, 1) if cost.size else 0.0
-    if worst * max(m, 1) >= 2.0**60:
+    arc_max = float(cost.max()) * int(scale) + int(hop_cost) if cost.size else 0.0
+    if arc_max * m * m >= 2.0**60:  # a walk costs <= M arcs, the flow <= M walks
         raise InvalidOptionsError(
             f"node_cost * scale (up to {float(cost.max()) * int(scale):g}) is too large for "
             f"exact integer costs on {m} traps; expected at most about 2**60 / M**2"
