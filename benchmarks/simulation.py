@@ -87,12 +87,11 @@ Each section below is written by `python -m benchmarks.simulation --part NAME`.
 from tweezer_opt import Layout
 from tweezer_opt.simulate import LossModel, monte_carlo
 
-layout = Layout.from_lattice(
-    "square", 15, 15, target={"shape": "compact", "rows": 10, "cols": 10})
-loss = LossModel(move_success=0.985, tau_vac_s=20.0, imaging_survival=0.99,
-                 image_s=0.02, fill_fraction=0.5)
-res = monte_carlo(layout, "shortest_first", shots=2000, loss=loss, cycles=2,
-                  seed=1, workers=2)
+layout = Layout.from_lattice("square", 15, 15, target={"shape": "compact", "rows": 10, "cols": 10})
+loss = LossModel(
+    move_success=0.985, tau_vac_s=20.0, imaging_survival=0.99, image_s=0.02, fill_fraction=0.5
+)
+res = monte_carlo(layout, "shortest_first", shots=2000, loss=loss, cycles=2, seed=1, workers=2)
 res.p_defect_free(1), res.p_defect_free(2), res.per_cycle[1].ci_low
 ```
 

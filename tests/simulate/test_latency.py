@@ -19,6 +19,8 @@ def test_worker_times_valid_plans() -> None:
     }
     row = latency.worker(spec)
     assert row["shots"] == 4 and row["invalid"] == 0
+    # every move lists at least its start and end trap
+    assert row["path_traps"] >= 2 * row["moves"] > 0
     assert row["median_ms"] > 0 and row["prepare_s"] > 0 and row["peak_rss_gb"] > 0
     table = latency._table([{"kind": "staggered", "n": 16, "solver": "auto", **row}])
     assert f"| staggered | {row['n_targets']} | {row['n_traps']} | auto | 4 |" in table
@@ -51,6 +53,34 @@ def test_exponent_fit() -> None:
         for n in (400, 1600, 6400)
     ]
     assert abs(latency._exponents(rows)[("c", "s")] - 1.5) < 1e-9
+
+
+def test_path_entries_column_and_exponent() -> None:
+    rows = [
+        {"kind": "c", "n": n, "solver": "s", "n_targets": n, "n_traps": 2 * n}
+        | {"median_ms": n / 1e3, "p99_ms": 1.0, "first_ms": 1.0, "prepare_s": 0.1}
+        | {"peak_rss_gb": 0.2, "moves": n / 2, "shots": 3, "complete": 1.0, "invalid": 0}
+        | {"path_traps": float(n) ** 1.5}
+        for n in (400, 1600)
+    ]
+    rows.append({**rows[0], "n": 6400, "n_targets": 6400, "median_ms": 6.4})
+    del rows[-1]["path_traps"]  # a row of a run before the field existed
+    assert abs(latency._exponents(rows, "path_traps")[("c", "s")] - 1.5) < 1e-9
+    table = latency._table(rows)
+    assert "| 200.0 | 8000 |" in table and "| 200.0 | – |" in table
+    assert "| c | s | 1.00 | 1.50 |" in table
+
+
+def test_later_row_files_replace_rows_of_the_same_configuration(tmp_path) -> None:
+    first = [{"kind": "compact", "n": 100, "solver": "auto", "median_ms": 2.0}]
+    first.append({"kind": "random", "n": 100, "solver": "auto", "median_ms": 3.0})
+    second = [{"kind": "compact", "n": 100, "solver": "auto", "median_ms": 1.0}]
+    paths = []
+    for i, rows in enumerate((first, second)):
+        paths.append(tmp_path / f"rows{i}.json")
+        paths[-1].write_text(__import__("json").dumps(rows), encoding="utf-8")
+    loaded = latency._load_rows(",".join(map(str, paths)))
+    assert loaded == [second[0], first[1]]
 
 
 def test_cli_has_latency_flag() -> None:

@@ -126,7 +126,7 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
     out["prepare_rss_gb"] = _rss_gb()
     out["import_rss_gb"] = base_gb
     rng = np.random.default_rng(spec["seed"])
-    times, moves, complete, invalid = [], [], 0, 0
+    times, moves, listed, complete, invalid = [], [], [], 0, 0
     spent = 0.0
     for _ in range(spec["shots"]):
         occ = load(layout, 0.5, rng=rng)
@@ -134,6 +134,7 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
         times.append(plan.compute_time_s)
         spent += plan.compute_time_s
         moves.append(len(plan.moves))
+        listed.append(sum(len(mv.path) for mv in plan.moves))
         complete += plan.status == "complete"
         if spec["check"] and not check_plan(layout, occ, plan).valid:
             invalid += 1
@@ -146,6 +147,7 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
         p99_ms=float(np.percentile(ms, 99)),
         first_ms=float(ms[0]),
         moves=float(np.mean(moves)),
+        path_traps=float(np.mean(listed)),
         complete=complete / len(times),
         invalid=invalid,
         peak_rss_gb=_rss_gb(),
@@ -186,13 +188,13 @@ def run_config(kind: str, n: int, solver: str, args: argparse.Namespace) -> dict
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def _exponents(rows: list[dict[str, Any]]) -> dict[tuple[str, str], float]:
-    """Slope of log(median) vs log(N) per (kind, solver), over N >= 400."""
+def _exponents(rows: list[dict[str, Any]], key: str = "median_ms") -> dict[tuple[str, str], float]:
+    """Slope of log(``key``) vs log(N) per (kind, solver), over N >= 400."""
     series: dict[tuple[str, str], list[tuple[float, float]]] = {}
     for r in rows:
-        if "median_ms" in r and r["n_targets"] >= 400:
+        if r.get(key) and r["n_targets"] >= 400:
             series.setdefault((r["kind"], r["solver"]), []).append(
-                (math.log(r["n_targets"]), math.log(r["median_ms"]))
+                (math.log(r["n_targets"]), math.log(r[key]))
             )
     return {
         key: float(np.polyfit(np.array(pts)[:, 0], np.array(pts)[:, 1], 1)[0])
@@ -203,10 +205,11 @@ def _exponents(rows: list[dict[str, Any]]) -> dict[tuple[str, str], float]:
 
 def _table(rows: list[dict[str, Any]]) -> str:
     expo = _exponents(rows)
+    expo_out = _exponents(rows, "path_traps")
     head = (
         "| target | N | traps | solver | shots | median ms | p99 ms | first ms | auto target ms "
-        "| moves | complete | prepare s | peak GB |\n"
-        "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
+        "| moves | path entries | complete | prepare s | peak GB |\n"
+        "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
     )
     lines = []
     for r in rows:
@@ -219,33 +222,41 @@ def _table(rows: list[dict[str, Any]]) -> str:
         if "skipped" in r:
             lines.append(
                 f"| {r['kind']} | {n} | {r.get('n_traps', '')} | {r['solver']} | skipped: "
-                f"{r['skipped']} | | | | {target} | | | | |"
+                f"{r['skipped']} | | | | {target} | | | | | |"
             )
             continue
         bad = f" ({r['invalid']} INVALID)" if r["invalid"] else ""
         lines.append(
             f"| {r['kind']} | {n} | {r['n_traps']} | {r['solver']} | {r['shots']} "
             f"| {r['median_ms']:.3g} | {r['p99_ms']:.3g} | {r['first_ms']:.3g} | {target} "
-            f"| {r['moves']:.1f}{bad} | {r['complete']:.2f} | {r['prepare_s']:.3g} "
+            f"| {r['moves']:.1f}{bad} | {_fmt(r, 'path_traps', '.0f')} "
+            f"| {r['complete']:.2f} | {r['prepare_s']:.3g} "
             f"| {r['peak_rss_gb']:.2f} |"
         )
     ex = "\n".join(
-        f"| {kind} | {solver} | {slope:.2f} |" for (kind, solver), slope in sorted(expo.items())
+        f"| {kind} | {solver} | {slope:.2f} | "
+        + (f"{expo_out[kind, solver]:.2f} |" if (kind, solver) in expo_out else "– |")
+        for (kind, solver), slope in sorted(expo.items())
     )
     return (
         head
         + "\n".join(lines)
-        + "\n\nScaling exponent of the median per-shot time (fit of log time vs log N, "
-        "N ≥ 400; issue 10 asks ≤ ~1.2 for auto):\n\n| target | solver | exponent |\n"
-        "|---|---|---:|\n" + ex + "\n"
+        + "\n\n*Path entries*: trap indices the plan lists (the sum of ``len(move.path)``, "
+        "mean per shot), the size of the output every solver must write.\n\n"
+        "Scaling exponents (fit of log value vs log N, N ≥ 400; issue 10 asks ≤ ~1.2 for "
+        "the time of auto):\n\n| target | solver | median time | path entries |\n"
+        "|---|---|---:|---:|\n" + ex + "\n"
     )
 
 
 def _load_rows(paths: str) -> list[dict[str, Any]]:
-    rows: list[dict[str, Any]] = []
+    """Rows of the JSON files in order; a later file's row replaces an earlier one
+    for the same target kind, N and solver (it keeps the earlier one's place)."""
+    rows: dict[tuple[str, int, str], dict[str, Any]] = {}
     for path in paths.split(","):
-        rows += json.loads(Path(path).read_text(encoding="utf-8"))
-    return rows
+        for r in json.loads(Path(path).read_text(encoding="utf-8")):
+            rows[r["kind"], r["n"], r["solver"]] = r
+    return list(rows.values())
 
 
 def _fmt(row: dict[str, Any] | None, key: str, digits: str = ".3g") -> str:
@@ -253,6 +264,8 @@ def _fmt(row: dict[str, Any] | None, key: str, digits: str = ".3g") -> str:
         return "–"
     if "skipped" in row:
         return "skip"
+    if key not in row:  # rows of runs before the field existed
+        return "–"
     return format(row[key], digits)
 
 
@@ -306,7 +319,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--json", help="also write the rows to this JSON file")
     p.add_argument("--note", default="", help="line added above the table in the docs")
-    p.add_argument("--rows", help="comma-separated JSON files of earlier runs: no new run")
+    p.add_argument(
+        "--rows",
+        help="comma-separated JSON files of earlier runs (later ones replace rows of the "
+        "same target, N and solver): no new run",
+    )
     p.add_argument("--baseline", help="JSON rows of a run before a change: before/after table")
     args = p.parse_args(argv)
     if args.worker:
