@@ -241,7 +241,7 @@ def _table(rows: list[dict[str, Any]]) -> str:
     return (
         head
         + "\n".join(lines)
-        + "\n\n*Path entries*: trap indices the plan lists (the sum of ``len(move.path)``, "
+        + "\n\n*Path entries*: trap indices the plan lists (the sum of `len(move.path)`, "
         "mean per shot), the size of the output every solver must write.\n\n"
         "Scaling exponents (fit of log value vs log N, N ≥ 400; issue 10 asks ≤ ~1.2 for "
         "the time of auto):\n\n| target | solver | median time | path entries |\n"
