@@ -197,8 +197,8 @@ def _exponents(rows: list[dict[str, Any]], key: str = "median_ms") -> dict[tuple
                 (math.log(r["n_targets"]), math.log(r[key]))
             )
     return {
-        key: float(np.polyfit(np.array(pts)[:, 0], np.array(pts)[:, 1], 1)[0])
-        for key, pts in series.items()
+        group: float(np.polyfit(np.array(pts)[:, 0], np.array(pts)[:, 1], 1)[0])
+        for group, pts in series.items()
         if len(pts) >= 2
     }
 
