@@ -141,3 +141,19 @@ def test_more_bad_input_is_refused():
         transport_walks(bgraph, rev, np.zeros(m), np.array([0]), np.array([1]), hop_cost=-1)
     with pytest.raises(InvalidOptionsError, match="too large for exact integer costs"):
         transport_walks(bgraph, rev, np.full(m, 2.0**50), np.array([0]), np.array([1]), scale=4)
+
+
+def test_costs_beyond_the_bucket_queue_stay_exact():
+    # walks dearer than the 2**14 reduced distances of the bucket queue: the
+    # searches fall back to the binary heap, and the bypass is beyond the buckets
+    layout = LAYOUTS[0]
+    bgraph, rev, _ = setup(layout)
+    mask = layout.target_mask
+    for seed, fill in ((0, 0.35), (1, 0.5), (2, 0.65)):
+        occ = np.asarray(load(layout, fill_fraction=fill, seed=seed))
+        holes, atoms = np.flatnonzero(mask & ~occ), np.flatnonzero(~mask & occ)
+        cost = (occ & mask).astype(np.int64)
+        result = transport_walks(bgraph, rev, cost, holes, atoms, scale=50_000, hop_cost=3)
+        best, size = lsap_optimum(bgraph, cost, holes, atoms, 3 / 50_000)
+        assert len(result) == size
+        assert result.cost == round(best * 50_000)

@@ -7,20 +7,49 @@ unit entering trap ``v`` pays ``node_cost[v]``, and arcs have no capacity.
 That is a min-cost flow on the M-trap graph, with no S x A cost matrix at all.
 
 :func:`transport_walks` solves it by the primal-dual method (Ahuja, Magnanti
-and Orlin, *Network Flows*, Sec. 9.8), compiled with numba:
+and Orlin, *Network Flows*, Sec. 9.8), compiled with numba, on the graph plus
+one *bypass* trap ``z``: every hole may send its unit to ``z`` at a cost
+``big`` above that of any walk, so every hole ships its unit (a hole is left
+empty exactly when the maximum transport cannot fill it) and the supplies are
+fixed. That is what lets the potentials start anywhere valid:
 
+0. Start from minus the cost of each trap's cheapest walk to an atom (one
+   search from all atoms). Every hole then sees its nearest atom at reduced
+   cost 0: the first phase already serves every hole that has an atom to
+   itself.
 1. Dijkstra on reduced costs from every hole with supply left, stopped at the
-   nearest atom with demand left (distance ``D``); potentials grow by
-   ``min(d, D)``, so every shortest augmenting path gets reduced cost 0.
-2. A maximum flow (Dinic: BFS levels, then depth-first augmentations along
-   level-increasing arcs) in the network of zero-reduced-cost residual arcs.
-3. Repeat until no atom with demand is reachable.
+   nearest sink (an atom with demand left, or ``z``; distance ``D``);
+   potentials grow by ``min(d, D)``, so every shortest augmenting walk gets
+   reduced cost 0.
+2. Augment along zero-reduced-cost residual walks: rounds of depth-first
+   searches, from the holes or (when fewer) against the arcs from the atoms
+   that step 1 reached, until a round finds none.
+3. Repeat until every hole has shipped its unit.
 
 Integer costs keep the reduced costs exact. With ``node_cost`` in {0, 1}
 (target atoms cost one move each) and a hop term ``hop_cost`` (the tie-break
 of :func:`~tweezer_opt.solvers.routing.blocker_paths`) the arc cost is
 ``scale * node_cost[v] + hop_cost``; the number of phases is the number of
-distinct augmenting-path costs, so a hop term costs more phases.
+distinct augmenting-walk costs, so a hop term costs more phases.
+
+What each part bought (issue 10; median ms of the transport alone on 12
+captured ``min_blocker`` shots per geometry, 50 % loading, against the
+previous kernel: zero start, no bypass, Dinic max flows): compact 4900
+targets 209 -> 64, random 76 -> 33, staggered 69 -> 24; at 2025 targets
+32 -> 9.6, 15 -> 8.7, 13 -> 6.2; at 1024, 11.1 -> 5.2, 4.2 -> 2.6,
+4.2 -> 2.2. On compact 4900 shots, the depth-first rounds without BFS levels
+took a third off the old kernel's time, the starting potentials cut the
+phases from ~300 to ~60 (less than half again), and searching from the atoms
+(typically ~100 reached per phase against ~2000 holes left) a further
+quarter. The shots with more holes than atoms are the slow ones (up to 94 ms
+at compact 4900): their last phases reach the bypass, beyond the buckets.
+Without the bypass the starting potentials are only valid when every hole
+can be filled, as the choice of the holes left empty needs equal potentials
+on the holes. Tried and not kept: refreshing the potentials from the atoms'
+side before each phase (as many refreshes as phases were needed; 50 -> 75
+ms); a compiled network simplex (LEMON's, via ``pylmcf``; 83-116 ms on the
+same compact shots). The flow has the same optimal cost as before, cut into
+other walks (ties are broken differently).
 
 The optimal flow is cut into one walk per filled hole (hole first, then the
 traps the vacancy walks through, then the atom), each without repeated traps.
@@ -178,74 +207,68 @@ def _transport_py(
     supply: np.ndarray,
     demand: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, int, int]:  # pragma: no cover - compiled by numba
-    """Primal-dual min-cost flow, then one loop-free walk per unit (see module)."""
+    """Primal-dual min-cost flow with the bypass trap ``m``, then its walks (see module)."""
     m = indptr.shape[0] - 1
+    z = m  # the bypass: every hole may send its unit there at cost ``big``
     n_arcs = indices.shape[0]
     flow = np.zeros(n_arcs, dtype=np.int32)
     # back[e] = flow[reverse[e]], kept alongside: the reduced cost of arc e reads
     # it, and one array read is cheaper than two
     back = np.zeros(n_arcs, dtype=np.int32)
-    # potentials minus a common offset that every unsettled trap gains each phase,
-    # so that a phase only touches the traps its search settled
-    pot = np.zeros(m, dtype=np.int64)
-    sup = supply.copy()
-    dem = demand.copy()
-    dist = np.full(m, _INF, dtype=np.int64)
-    done = np.zeros(m, dtype=np.bool_)
-    cap = n_arcs + m + 1
+    cap = n_arcs + 2 * m + 2
     heap_d = np.empty(cap, dtype=np.int64)
     heap_v = np.empty(cap, dtype=np.int64)
+    arc_max = 0
+    for v in range(m):
+        arc_max = max(arc_max, weight[v])
+    big = arc_max * m + 1  # dearer than any walk: a hole is left empty only if it must be
+    # potentials minus a common offset that every unsettled trap gains each phase,
+    # so that a phase only touches the traps its search settled
+    pot = _to_atoms(indptr, indices, weight, demand, heap_d, heap_v)
+    sup = supply.copy()
+    dem = demand.copy()
+    byp = supply.copy()  # holes whose bypass is unused
+    dist = np.full(m + 1, _INF, dtype=np.int64)
+    done = np.zeros(m + 1, dtype=np.bool_)
     bucket_head = np.full(_BUCKETS, -1, dtype=np.int64)
     entry_node = np.empty(cap, dtype=np.int64)
     entry_next = np.empty(cap, dtype=np.int64)
-    touched = np.empty(m, dtype=np.int64)
-    level = np.full(m, -1, dtype=np.int64)
-    queue = np.empty(m, dtype=np.int64)
+    entry_key = np.empty(cap, dtype=np.int64)
+    touched = np.empty(m + 1, dtype=np.int64)
+    cand = np.empty(m + 1, dtype=np.int64)
     cur = np.empty(m, dtype=np.int64)
+    seen = np.zeros(m, dtype=np.int64)
     stack_v = np.empty(m + 1, dtype=np.int64)
     stack_e = np.empty(m + 1, dtype=np.int64)
     sources = np.flatnonzero(sup)
     n_src = sources.shape[0]
     phases = 0
+    stamp = 0
     while n_src > 0:
         # --- 1. Dijkstra on reduced costs from every source, up to the nearest sink
         phases += 1
-        reach, n_touched, ok = _search_buckets(
+        reach, n_touched, n_cand = _search(
             indptr,
             indices,
             weight,
             back,
             pot,
             dem,
+            byp,
+            big,
             sources,
             n_src,
             dist,
             done,
             touched,
+            cand,
             bucket_head,
             entry_node,
             entry_next,
-            heap_d,  # scratch: the bucket of every entry
+            entry_key,
+            heap_d,
+            heap_v,
         )
-        if not ok:  # the nearest sink is beyond the buckets: a binary heap
-            for i in range(n_touched):
-                dist[touched[i]] = _INF
-                done[touched[i]] = False
-            reach, n_touched = _search_heap(
-                indptr,
-                indices,
-                weight,
-                back,
-                pot,
-                dem,
-                sources,
-                n_src,
-                dist,
-                done,
-                touched,
-                heap_d,
-                heap_v,
-            )
         # every trap gains min(dist, reach): the unsettled ones ``reach`` (the
         # common offset, left out), the settled ones dist - reach relative to it
         for i in range(n_touched):
@@ -255,95 +278,291 @@ def _transport_py(
             dist[v] = _INF
             done[v] = False
         if reach == _INF:
-            break  # no sink reachable: the flow is maximum
-        # --- 2. maximum flow on the zero-reduced-cost residual arcs (Dinic)
+            break  # cannot happen: every source reaches the bypass
+        to_bypass = False
+        for i in range(n_cand):
+            to_bypass = to_bypass or cand[i] == z
+        # --- 2. augment along zero-reduced-cost residual walks, in rounds of
+        # depth-first searches from the smaller side, until a round finds none
         while n_src > 0:
-            tail = 0
-            for i in range(n_src):
-                v = sources[i]
-                level[v] = 0
-                queue[tail] = v
-                tail += 1
-            head = 0
-            found = False
-            sink_level = _INF
-            while head < tail:
-                u = queue[head]
-                head += 1
-                if level[u] >= sink_level:
-                    continue  # deeper than the nearest sink: not on a shortest path
-                if dem[u]:
-                    found = True
-                    sink_level = level[u]
-                    continue  # a sink: paths end here
-                for e in range(indptr[u], indptr[u + 1]):
-                    v = indices[e]
-                    if level[v] >= 0:
-                        continue
-                    if _reduced(back, weight, pot, e, u, v) == 0:
-                        level[v] = level[u] + 1
-                        queue[tail] = v
-                        tail += 1
-            if found:
-                for i in range(tail):
-                    cur[queue[i]] = indptr[queue[i]]
-                for i in range(n_src):
-                    s = sources[i]
-                    # depth-first search for one augmenting path from s
-                    top = 0
-                    stack_v[0] = s
-                    while top >= 0:
-                        u = stack_v[top]
-                        if dem[u] and top > 0:
-                            for k in range(top):  # augment along the stack
-                                e = stack_e[k]
-                                r = reverse[e]
-                                if flow[r] > 0:
-                                    flow[r] -= 1
-                                    back[e] -= 1
-                                else:
-                                    flow[e] += 1
-                                    back[r] += 1
-                            sup[s] = False
-                            dem[u] = False
-                            break
-                        advanced = False
-                        while cur[u] < indptr[u + 1]:
-                            e = cur[u]
-                            v = indices[e]
-                            if (
-                                level[v] == level[u] + 1
-                                and _reduced(back, weight, pot, e, u, v) == 0
-                            ):
-                                stack_e[top] = e
-                                top += 1
-                                stack_v[top] = v
-                                advanced = True
-                                break
-                            cur[u] += 1
-                        if not advanced:
-                            level[u] = -2  # dead end for this round
-                            top -= 1
-                            if top >= 0:
-                                cur[stack_v[top]] += 1
-            for i in range(tail):
-                level[queue[i]] = -1
+            stamp += 2
+            if to_bypass or n_src <= n_cand:
+                got = _round_from_sources(
+                    indptr,
+                    indices,
+                    reverse,
+                    weight,
+                    flow,
+                    back,
+                    pot,
+                    sup,
+                    dem,
+                    byp,
+                    big,
+                    sources,
+                    n_src,
+                    seen,
+                    stamp,
+                    cur,
+                    stack_v,
+                    stack_e,
+                )
+            else:
+                got = _round_from_atoms(
+                    indptr,
+                    indices,
+                    reverse,
+                    weight,
+                    flow,
+                    back,
+                    pot,
+                    sup,
+                    dem,
+                    cand,
+                    n_cand,
+                    seen,
+                    stamp,
+                    cur,
+                    stack_v,
+                    stack_e,
+                )
+            n_src = _keep(sources, n_src, sup)
             kept = 0
-            for i in range(n_src):
-                if sup[sources[i]]:
-                    sources[kept] = sources[i]
+            for i in range(n_cand):
+                if cand[i] == z or dem[cand[i]]:
+                    cand[kept] = cand[i]
                     kept += 1
-            n_src = kept
-            if not found:
+            n_cand = kept
+            if got == 0:
                 break
-    # --- 3. total cost and one walk per unit
+    # --- 3. total cost and one walk per filled hole
     total = 0
     for e in range(n_arcs):
         if flow[e] > 0:
             total += flow[e] * weight[indices[e]]
-    absorb = demand & ~dem  # atoms that received a unit
-    starts = np.flatnonzero(supply & ~sup)
-    out = np.empty(16 + 2 * n_arcs, dtype=np.int64)
+    flat, offsets = _walks(indptr, indices, flow, np.flatnonzero(supply & byp), demand & ~dem)
+    return flat, offsets, total, phases
+
+
+def _keep_py(items: np.ndarray, n: int, mark: np.ndarray) -> int:  # pragma: no cover
+    """Keep the first ``n`` items that are still marked, in order; their count."""
+    kept = 0
+    for i in range(n):
+        if mark[items[i]]:
+            items[kept] = items[i]
+            kept += 1
+    return kept
+
+
+def _to_atoms_py(
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    weight: np.ndarray,
+    demand: np.ndarray,
+    heap_d: np.ndarray,
+    heap_v: np.ndarray,
+) -> np.ndarray:  # pragma: no cover - compiled by numba
+    """Starting potentials: minus the cost of the cheapest walk to any atom.
+
+    Valid (no arc gets a negative reduced cost) by the triangle inequality, and
+    equal (0) on every atom and the bypass; traps with no atom in reach get 0,
+    as does everything they connect to.
+
+    Returns:
+        (M + 1,) potentials, the bypass last.
+    """
+    m = indptr.shape[0] - 1
+    d = np.full(m, _INF, dtype=np.int64)
+    n = 0
+    for v in range(m):
+        if demand[v]:
+            d[v] = 0
+            n = heap_push(heap_d, heap_v, n, 0, v)
+    while n > 0:
+        dv, v, n = heap_pop(heap_d, heap_v, n)
+        if dv > d[v]:
+            continue
+        nd = dv + weight[v]  # the cost of entering v from a neighbour
+        for e in range(indptr[v], indptr[v + 1]):
+            u = indices[e]
+            if nd < d[u]:
+                d[u] = nd
+                n = heap_push(heap_d, heap_v, n, nd, u)
+    pot = np.zeros(m + 1, dtype=np.int64)
+    for v in range(m):
+        if d[v] < _INF:
+            pot[v] = -d[v]
+    return pot
+
+
+def _augment_py(
+    flow: np.ndarray, back: np.ndarray, reverse: np.ndarray, arcs: np.ndarray, n: int
+) -> None:  # pragma: no cover - compiled by numba
+    """One unit along ``arcs[:n]``: cancel flow on an arc's reverse where there is some."""
+    for k in range(n):
+        e = arcs[k]
+        r = reverse[e]
+        if flow[r] > 0:
+            flow[r] -= 1
+            back[e] -= 1
+        else:
+            flow[e] += 1
+            back[r] += 1
+
+
+def _round_from_sources_py(
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    reverse: np.ndarray,
+    weight: np.ndarray,
+    flow: np.ndarray,
+    back: np.ndarray,
+    pot: np.ndarray,
+    sup: np.ndarray,
+    dem: np.ndarray,
+    byp: np.ndarray,
+    big: int,
+    sources: np.ndarray,
+    n_src: int,
+    seen: np.ndarray,
+    stamp: int,
+    cur: np.ndarray,
+    stack_v: np.ndarray,
+    stack_e: np.ndarray,
+) -> int:  # pragma: no cover - compiled by numba
+    """Depth-first searches from each source along zero-reduced-cost residual arcs
+    to an atom or a zero-cost bypass; augments each walk found.
+
+    A trap left without a way on is dead for the rest of the round
+    (``seen == stamp``); the traps of a walk found stay open to the later
+    searches (``stamp - 1``). A trap can be dead only because the way on led
+    through the search's own stack, so a round may miss walks that the next one
+    finds; a round that finds none is a complete search (plain reachability).
+
+    Returns:
+        Units moved.
+    """
+    z = indptr.shape[0] - 1
+    got = 0
+    for i in range(n_src):
+        s = sources[i]
+        if seen[s] == stamp:
+            continue
+        seen[s] = stamp
+        cur[s] = indptr[s]
+        top = 0
+        stack_v[0] = s
+        while top >= 0:
+            u = stack_v[top]
+            atom = dem[u] and top > 0
+            if atom or (byp[u] and big + pot[u] - pot[z] == 0):
+                _augment(flow, back, reverse, stack_e, top)
+                sup[s] = False
+                if atom:
+                    dem[u] = False
+                else:
+                    byp[u] = False  # u stays empty; its own unit, if it left, took u's walk
+                got += 1
+                for k in range(1, top + 1):
+                    seen[stack_v[k]] = stamp - 1
+                break
+            advanced = False
+            while cur[u] < indptr[u + 1]:
+                e = cur[u]
+                v = indices[e]
+                if seen[v] != stamp and _reduced(back, weight, pot, e, u, v) == 0:
+                    if seen[v] != stamp - 1:
+                        cur[v] = indptr[v]
+                    seen[v] = stamp
+                    stack_e[top] = e
+                    top += 1
+                    stack_v[top] = v
+                    advanced = True
+                    break
+                cur[u] += 1
+            if not advanced:
+                top -= 1
+                if top >= 0:
+                    cur[stack_v[top]] += 1
+    return got
+
+
+def _round_from_atoms_py(
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    reverse: np.ndarray,
+    weight: np.ndarray,
+    flow: np.ndarray,
+    back: np.ndarray,
+    pot: np.ndarray,
+    sup: np.ndarray,
+    dem: np.ndarray,
+    sinks: np.ndarray,
+    n_sinks: int,
+    seen: np.ndarray,
+    stamp: int,
+    cur: np.ndarray,
+    stack_v: np.ndarray,
+    stack_e: np.ndarray,
+) -> int:  # pragma: no cover - compiled by numba
+    """The same searches against the arcs, from the atoms ``sinks[:n_sinks]`` that
+    the phase reached, to any source (the cheaper side when they are fewer).
+
+    Returns:
+        Units moved.
+    """
+    got = 0
+    for i in range(n_sinks):
+        t = sinks[i]
+        if not dem[t] or seen[t] == stamp:
+            continue
+        seen[t] = stamp
+        cur[t] = indptr[t]
+        top = 0
+        stack_v[0] = t
+        while top >= 0:
+            v = stack_v[top]
+            if sup[v]:
+                _augment(flow, back, reverse, stack_e, top)
+                sup[v] = False
+                dem[t] = False
+                got += 1
+                for k in range(1, top + 1):
+                    seen[stack_v[k]] = stamp - 1
+                break
+            advanced = False
+            while cur[v] < indptr[v + 1]:
+                f = cur[v]
+                u = indices[f]
+                e = reverse[f]  # the arc u -> v
+                if seen[u] != stamp and _reduced(back, weight, pot, e, u, v) == 0:
+                    if seen[u] != stamp - 1:
+                        cur[u] = indptr[u]
+                    seen[u] = stamp
+                    stack_e[top] = e
+                    top += 1
+                    stack_v[top] = u
+                    advanced = True
+                    break
+                cur[v] += 1
+            if not advanced:
+                top -= 1
+                if top >= 0:
+                    cur[stack_v[top]] += 1
+    return got
+
+
+def _walks_py(
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    flow: np.ndarray,
+    starts: np.ndarray,
+    absorb: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled by numba
+    """Cut the flow into one loop-free walk from each of ``starts`` to an ``absorb``
+    trap (consumes ``flow`` and ``absorb``); the walks concatenated, their offsets."""
+    m = indptr.shape[0] - 1
+    out = np.empty(16 + 2 * indices.shape[0], dtype=np.int64)
     offsets = np.zeros(starts.shape[0] + 1, dtype=np.int64)
     pos = np.full(m, -1, dtype=np.int64)  # position of a trap in the walk being cut
     used = 0
@@ -376,7 +595,7 @@ def _transport_py(
         for k in range(begin, used):
             pos[out[k]] = -1
         offsets[i + 1] = used
-    return out[:used].copy(), offsets, total, phases
+    return out[:used].copy(), offsets
 
 
 def _reduced_py(
@@ -394,84 +613,45 @@ def _reduced_py(
     return w + pot[u] - pot[v]
 
 
-def _search_heap_py(
+def _search_py(
     indptr: np.ndarray,
     indices: np.ndarray,
     weight: np.ndarray,
     back: np.ndarray,
     pot: np.ndarray,
     dem: np.ndarray,
+    byp: np.ndarray,
+    big: int,
     sources: np.ndarray,
     n_src: int,
     dist: np.ndarray,
     done: np.ndarray,
     touched: np.ndarray,
-    heap_d: np.ndarray,
-    heap_v: np.ndarray,
-) -> tuple[int, int]:  # pragma: no cover - compiled by numba
-    """Dijkstra (binary heap) on reduced costs up to the nearest sink.
-
-    Returns:
-        Reduced distance of the nearest sink (``_INF``: none), traps touched.
-    """
-    n = 0
-    n_touched = 0
-    for i in range(n_src):
-        v = sources[i]
-        dist[v] = 0
-        touched[n_touched] = v
-        n_touched += 1
-        n = heap_push(heap_d, heap_v, n, 0, v)
-    reach = _INF
-    while n > 0:
-        d, u, n = heap_pop(heap_d, heap_v, n)
-        if done[u]:
-            continue
-        if d > reach:
-            break
-        done[u] = True
-        if dem[u] and reach == _INF:
-            reach = d
-        for e in range(indptr[u], indptr[u + 1]):
-            v = indices[e]
-            if done[v]:
-                continue
-            nd = d + _reduced(back, weight, pot, e, u, v)
-            if nd < dist[v]:
-                if dist[v] == _INF:
-                    touched[n_touched] = v
-                    n_touched += 1
-                dist[v] = nd
-                n = heap_push(heap_d, heap_v, n, nd, v)
-    return reach, n_touched
-
-
-def _search_buckets_py(
-    indptr: np.ndarray,
-    indices: np.ndarray,
-    weight: np.ndarray,
-    back: np.ndarray,
-    pot: np.ndarray,
-    dem: np.ndarray,
-    sources: np.ndarray,
-    n_src: int,
-    dist: np.ndarray,
-    done: np.ndarray,
-    touched: np.ndarray,
+    cand: np.ndarray,
     bucket_head: np.ndarray,
     entry_node: np.ndarray,
     entry_next: np.ndarray,
     entry_key: np.ndarray,
-) -> tuple[int, int, bool]:  # pragma: no cover - compiled by numba
-    """The same search with a bucket queue (Dial) over reduced distances < ``_BUCKETS``.
+    heap_d: np.ndarray,
+    heap_v: np.ndarray,
+) -> tuple[int, int, int]:  # pragma: no cover - compiled by numba
+    """Dijkstra on reduced costs from every source up to the nearest sink.
 
-    Most phases end a few hops out, where a bucket queue is O(1) per trap.
+    A bucket queue (Dial) over reduced distances below ``_BUCKETS`` first,
+    where most phases end (O(1) per trap); when the nearest sink lies beyond
+    them (always so for the bypass, whose arcs cost ``big``), the search is
+    run again with a binary heap. The bypass ``z = M`` is reached from every
+    settled hole whose bypass is unused and is never left. (The relaxation is
+    written out in both loops: numba inlining it as a function ran 2x slower.)
 
     Returns:
-        As :func:`_search_heap_py`, and ``False`` when the nearest sink is not
-        within the buckets (the caller then runs the heap search).
+        Reduced distance of the nearest sink (``_INF``: none), traps touched,
+        and the number of sinks at that distance (written to ``cand``).
     """
+    z = indptr.shape[0] - 1
     n_touched = 0
+    n_cand = 0
+    reach = _INF
     n_entries = 0
     for i in range(n_src):
         v = sources[i]
@@ -483,7 +663,6 @@ def _search_buckets_py(
         entry_next[n_entries] = bucket_head[0]
         bucket_head[0] = n_entries
         n_entries += 1
-    reach = _INF
     overflow = False
     key = 0
     while key < _BUCKETS and key <= reach:
@@ -496,8 +675,28 @@ def _search_buckets_py(
         if done[u] or dist[u] != key:
             continue
         done[u] = True
-        if dem[u] and reach == _INF:
-            reach = key
+        if u == z or dem[u]:  # a sink: a candidate end of this phase's walks
+            if reach == _INF:
+                reach = key
+            cand[n_cand] = u
+            n_cand += 1
+            if u == z:
+                continue
+        if byp[u]:  # the bypass
+            nd = key + big + pot[u] - pot[z]
+            if nd < dist[z]:
+                if dist[z] == _INF:
+                    touched[n_touched] = z
+                    n_touched += 1
+                dist[z] = nd
+                if nd >= _BUCKETS:
+                    overflow = True
+                else:
+                    entry_node[n_entries] = z
+                    entry_key[n_entries] = nd
+                    entry_next[n_entries] = bucket_head[nd]
+                    bucket_head[nd] = n_entries
+                    n_entries += 1
         for e in range(indptr[u], indptr[u + 1]):
             v = indices[e]
             if done[v]:
@@ -518,15 +717,68 @@ def _search_buckets_py(
                     n_entries += 1
     for i in range(n_entries):  # clean only the buckets used
         bucket_head[entry_key[i]] = -1
-    # no sink within the buckets is final only if nothing was left beyond them
-    return reach, n_touched, reach != _INF or not overflow
+    if reach != _INF or not overflow:
+        return reach, n_touched, n_cand
+    # the nearest sink is beyond the buckets: again, with a binary heap
+    for i in range(n_touched):
+        dist[touched[i]] = _INF
+        done[touched[i]] = False
+    n_touched = 0
+    n_cand = 0
+    n = 0
+    for i in range(n_src):
+        v = sources[i]
+        dist[v] = 0
+        touched[n_touched] = v
+        n_touched += 1
+        n = heap_push(heap_d, heap_v, n, 0, v)
+    while n > 0:
+        key, u, n = heap_pop(heap_d, heap_v, n)
+        if done[u]:
+            continue
+        if key > reach:
+            break
+        done[u] = True
+        if u == z or dem[u]:
+            if reach == _INF:
+                reach = key
+            cand[n_cand] = u
+            n_cand += 1
+            if u == z:
+                continue
+        if byp[u]:
+            nd = key + big + pot[u] - pot[z]
+            if nd < dist[z]:
+                if dist[z] == _INF:
+                    touched[n_touched] = z
+                    n_touched += 1
+                dist[z] = nd
+                n = heap_push(heap_d, heap_v, n, nd, z)
+        for e in range(indptr[u], indptr[u + 1]):
+            v = indices[e]
+            if done[v]:
+                continue
+            nd = key + _reduced(back, weight, pot, e, u, v)
+            if nd < dist[v]:
+                if dist[v] == _INF:
+                    touched[n_touched] = v
+                    n_touched += 1
+                dist[v] = nd
+                n = heap_push(heap_d, heap_v, n, nd, v)
+    return reach, n_touched, n_cand
 
 
 if njit is not None:
     _reduced = njit(cache=True, nogil=True, inline="always")(_reduced_py)
-    _search_heap = njit(cache=True, nogil=True)(_search_heap_py)
-    _search_buckets = njit(cache=True, nogil=True)(_search_buckets_py)
+    _augment = njit(cache=True, nogil=True)(_augment_py)
+    _keep = njit(cache=True, nogil=True)(_keep_py)
+    _to_atoms = njit(cache=True, nogil=True)(_to_atoms_py)
+    _round_from_sources = njit(cache=True, nogil=True)(_round_from_sources_py)
+    _round_from_atoms = njit(cache=True, nogil=True)(_round_from_atoms_py)
+    _walks = njit(cache=True, nogil=True)(_walks_py)
+    _search = njit(cache=True, nogil=True)(_search_py)
     _transport = njit(cache=True, nogil=True)(_transport_py)
 else:  # pragma: no cover - numba is a declared dependency
-    _reduced, _search_heap = _reduced_py, _search_heap_py
-    _search_buckets, _transport = _search_buckets_py, _transport_py
+    _reduced, _augment, _keep = _reduced_py, _augment_py, _keep_py
+    _to_atoms, _walks, _search, _transport = _to_atoms_py, _walks_py, _search_py, _transport_py
+    _round_from_sources, _round_from_atoms = _round_from_sources_py, _round_from_atoms_py
