@@ -189,7 +189,7 @@ def _pair(a: int, b: int) -> np.ndarray:  # pragma: no cover - numba
 # The per-trap helpers take only the arrays they touch: passing the whole state
 # tuple (35 arrays, copied by value) to a call made once per trap costs more
 # than the work itself.
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _unlink(head, nxt, prv, n_idx, pool, sc, node: int) -> None:  # pragma: no cover - numba
     """Take ``node`` out of its trap's crosser list and free it."""
     n, p = nxt[node], prv[node]
@@ -203,7 +203,7 @@ def _unlink(head, nxt, prv, n_idx, pool, sc, node: int) -> None:  # pragma: no c
     sc[_FREE] = node
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _link(head, nxt, prv, n_idx, n_walk, sc, k: int, v: int, at: int) -> int:  # pragma: no cover
     """A crosser node for walk ``k`` at pool position ``at`` (trap ``v``); -1 if full."""
     node = sc[_FREE]
@@ -579,14 +579,17 @@ def _start(st) -> bool:  # pragma: no cover - numba
     sc, key, indeg = st[_SC], st[_KEY], st[_INDEG]
     flags = st[_FLAGS]
     n = sc[_N_WALKS]
+    # arrays taken out of the state once: each ``st[...]`` in a loop costs a
+    # reference count
+    p_off, p_len = st[_P_OFF], st[_P_LEN]
+    heap_k, heap_i = st[_HEAP_K], st[_HEAP_I]
     if flags[_SHARE]:
         pool, pnode = st[_POOL], st[_PNODE]
+        head, nxt, prv, n_idx, n_walk = st[_HEAD], st[_N_NEXT], st[_N_PREV], st[_N_IDX], st[_N_WALK]
         for k in range(n):
-            off = st[_P_OFF][k]
-            for i in range(off + 1, off + st[_P_LEN][k] - 1):
-                node = _link(
-                    st[_HEAD], st[_N_NEXT], st[_N_PREV], st[_N_IDX], st[_N_WALK], sc, k, pool[i], i
-                )
+            off = p_off[k]
+            for i in range(off + 1, off + p_len[k] - 1):
+                node = _link(head, nxt, prv, n_idx, n_walk, sc, k, pool[i], i)
                 if node < 0:
                     return False
                 pnode[i] = node
@@ -601,9 +604,9 @@ def _start(st) -> bool:  # pragma: no cover - numba
         )
         top = sc[_C_TOP]
         for k in range(n):
-            off = st[_P_OFF][k]
+            off = p_off[k]
             c_off[k] = top
-            for i in range(off + 1, off + st[_P_LEN][k] - 1):
+            for i in range(off + 1, off + p_len[k] - 1):
                 x = hole_of[pool[i]]
                 if x >= 0 and x != k:
                     if top >= cpool.shape[0]:
@@ -615,14 +618,15 @@ def _start(st) -> bool:  # pragma: no cover - numba
             c_len[k] = top - c_off[k]
         sc[_C_TOP] = top
         for k in range(n):
-            if indeg[k] == 0 and not _heap_push(st[_HEAP_K], st[_HEAP_I], sc, _HEAP_N, key[k], k):
+            if indeg[k] == 0 and not _heap_push(heap_k, heap_i, sc, _HEAP_N, key[k], k):
                 return False
     else:
         for k in range(n):
-            if not _heap_push(st[_HEAP_K], st[_HEAP_I], sc, _HEAP_N, key[k], k):
+            if not _heap_push(heap_k, heap_i, sc, _HEAP_N, key[k], k):
                 return False
+    by_k, by_i = st[_BY_K], st[_BY_I]
     for k in range(n):
-        if not _heap_push(st[_BY_K], st[_BY_I], sc, _BY_N, key[k], k):
+        if not _heap_push(by_k, by_i, sc, _BY_N, key[k], k):
             return False
     return True
 
