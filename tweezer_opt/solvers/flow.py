@@ -240,13 +240,24 @@ def _transport_py(
     seen = np.zeros(m, dtype=np.int64)
     stack_v = np.empty(m + 1, dtype=np.int64)
     stack_e = np.empty(m + 1, dtype=np.int64)
-    sources = np.flatnonzero(sup)
+    trail = np.empty(m + 1, dtype=np.int64)
+    n_dem = int(demand.sum())
+    holes = np.flatnonzero(supply)
+    tight = np.empty(holes.shape[0], dtype=np.int64)
+    sources = holes.copy()
     n_src = sources.shape[0]
     phases = 0
     stamp = 0
     while n_src > 0:
         # --- 1. Dijkstra on reduced costs from every source, up to the nearest sink
         phases += 1
+        # with no atom left the nearest sink is the bypass, at least ``zmin`` away:
+        # beyond the buckets, skip them
+        zmin = _INF
+        if n_dem == 0:
+            for i in range(holes.shape[0]):
+                if byp[holes[i]]:
+                    zmin = min(zmin, big + pot[holes[i]] - pot[z])
         reach, n_touched, n_cand = _search(
             indptr,
             indices,
@@ -268,6 +279,7 @@ def _transport_py(
             entry_key,
             heap_d,
             heap_v,
+            n_dem > 0 or zmin < _BUCKETS,
         )
         # every trap gains min(dist, reach): the unsettled ones ``reach`` (the
         # common offset, left out), the settled ones dist - reach relative to it
@@ -282,12 +294,22 @@ def _transport_py(
         to_bypass = False
         for i in range(n_cand):
             to_bypass = to_bypass or cand[i] == z
+        ends, n_ends, live, ends_are_atoms = cand, n_cand, dem, True
+        if to_bypass and n_cand == 1:
+            # only the bypass: the holes with a zero-cost bypass arc end the walks
+            n_ends = 0
+            for i in range(holes.shape[0]):
+                u = holes[i]
+                if byp[u] and big + pot[u] - pot[z] == 0:
+                    tight[n_ends] = u
+                    n_ends += 1
+            ends, live, to_bypass, ends_are_atoms = tight, byp, False, False
         # --- 2. augment along zero-reduced-cost residual walks, in rounds of
         # depth-first searches from the smaller side, until a round finds none
         while n_src > 0:
             stamp += 2
-            if to_bypass or n_src <= n_cand:
-                got = _round_from_sources(
+            if to_bypass or n_src <= n_ends:
+                got, atoms = _round_from_sources(
                     indptr,
                     indices,
                     reverse,
@@ -306,9 +328,10 @@ def _transport_py(
                     cur,
                     stack_v,
                     stack_e,
+                    trail,
                 )
             else:
-                got = _round_from_atoms(
+                got = _round_from_sinks(
                     indptr,
                     indices,
                     reverse,
@@ -317,22 +340,25 @@ def _transport_py(
                     back,
                     pot,
                     sup,
-                    dem,
-                    cand,
-                    n_cand,
+                    live,
+                    ends,
+                    n_ends,
                     seen,
                     stamp,
                     cur,
                     stack_v,
                     stack_e,
+                    trail,
                 )
+                atoms = got if ends_are_atoms else 0
+            n_dem -= atoms
             n_src = _keep(sources, n_src, sup)
             kept = 0
-            for i in range(n_cand):
-                if cand[i] == z or dem[cand[i]]:
-                    cand[kept] = cand[i]
+            for i in range(n_ends):
+                if ends[i] == z or live[ends[i]]:
+                    ends[kept] = ends[i]
                     kept += 1
-            n_cand = kept
+            n_ends = kept
             if got == 0:
                 break
     # --- 3. total cost and one walk per filled hole
@@ -410,6 +436,23 @@ def _augment_py(
             back[r] += 1
 
 
+def _reopen_py(
+    seen: np.ndarray,
+    stamp: int,
+    trail: np.ndarray,
+    n_trail: int,
+    stack_v: np.ndarray,
+    top: int,
+) -> None:  # pragma: no cover - compiled by numba
+    """After a search found a walk: the traps it gave up on may have failed only
+    because the walk's traps were on its stack, so they are unvisited again;
+    the walk's own traps stay open (``stamp - 1``) with their arc pointers."""
+    for k in range(n_trail):
+        seen[trail[k]] = 0
+    for k in range(1, top + 1):
+        seen[stack_v[k]] = stamp - 1
+
+
 def _round_from_sources_py(
     indptr: np.ndarray,
     indices: np.ndarray,
@@ -429,7 +472,8 @@ def _round_from_sources_py(
     cur: np.ndarray,
     stack_v: np.ndarray,
     stack_e: np.ndarray,
-) -> int:  # pragma: no cover - compiled by numba
+    trail: np.ndarray,
+) -> tuple[int, int]:  # pragma: no cover - compiled by numba
     """Depth-first searches from each source along zero-reduced-cost residual arcs
     to an atom or a zero-cost bypass; augments each walk found.
 
@@ -440,10 +484,11 @@ def _round_from_sources_py(
     finds; a round that finds none is a complete search (plain reachability).
 
     Returns:
-        Units moved.
+        Units moved, and how many of them went to atoms.
     """
     z = indptr.shape[0] - 1
     got = 0
+    atoms = 0
     for i in range(n_src):
         s = sources[i]
         if seen[s] == stamp:
@@ -452,6 +497,7 @@ def _round_from_sources_py(
         cur[s] = indptr[s]
         top = 0
         stack_v[0] = s
+        n_trail = 0
         while top >= 0:
             u = stack_v[top]
             atom = dem[u] and top > 0
@@ -460,11 +506,11 @@ def _round_from_sources_py(
                 sup[s] = False
                 if atom:
                     dem[u] = False
+                    atoms += 1
                 else:
                     byp[u] = False  # u stays empty; its own unit, if it left, took u's walk
                 got += 1
-                for k in range(1, top + 1):
-                    seen[stack_v[k]] = stamp - 1
+                _reopen(seen, stamp, trail, n_trail, stack_v, top)
                 break
             advanced = False
             while cur[u] < indptr[u + 1]:
@@ -474,6 +520,8 @@ def _round_from_sources_py(
                     if seen[v] != stamp - 1:
                         cur[v] = indptr[v]
                     seen[v] = stamp
+                    trail[n_trail] = v
+                    n_trail += 1
                     stack_e[top] = e
                     top += 1
                     stack_v[top] = v
@@ -484,10 +532,10 @@ def _round_from_sources_py(
                 top -= 1
                 if top >= 0:
                     cur[stack_v[top]] += 1
-    return got
+    return got, atoms
 
 
-def _round_from_atoms_py(
+def _round_from_sinks_py(
     indptr: np.ndarray,
     indices: np.ndarray,
     reverse: np.ndarray,
@@ -496,7 +544,7 @@ def _round_from_atoms_py(
     back: np.ndarray,
     pot: np.ndarray,
     sup: np.ndarray,
-    dem: np.ndarray,
+    live: np.ndarray,
     sinks: np.ndarray,
     n_sinks: int,
     seen: np.ndarray,
@@ -504,9 +552,13 @@ def _round_from_atoms_py(
     cur: np.ndarray,
     stack_v: np.ndarray,
     stack_e: np.ndarray,
+    trail: np.ndarray,
 ) -> int:  # pragma: no cover - compiled by numba
-    """The same searches against the arcs, from the atoms ``sinks[:n_sinks]`` that
-    the phase reached, to any source (the cheaper side when they are fewer).
+    """The same searches against the arcs, from the ends ``sinks[:n_sinks]`` that
+    the phase reached, to any source (the cheaper side when they are fewer):
+    atoms (``live = dem``), or holes whose zero-cost bypass arc ends the walk
+    (``live = byp``; a source among them uses its own). A sink is used up
+    when ``live`` turns ``False``.
 
     Returns:
         Units moved.
@@ -514,21 +566,21 @@ def _round_from_atoms_py(
     got = 0
     for i in range(n_sinks):
         t = sinks[i]
-        if not dem[t] or seen[t] == stamp:
+        if not live[t] or seen[t] == stamp:
             continue
         seen[t] = stamp
         cur[t] = indptr[t]
         top = 0
         stack_v[0] = t
+        n_trail = 0
         while top >= 0:
             v = stack_v[top]
             if sup[v]:
                 _augment(flow, back, reverse, stack_e, top)
                 sup[v] = False
-                dem[t] = False
+                live[t] = False
                 got += 1
-                for k in range(1, top + 1):
-                    seen[stack_v[k]] = stamp - 1
+                _reopen(seen, stamp, trail, n_trail, stack_v, top)
                 break
             advanced = False
             while cur[v] < indptr[v + 1]:
@@ -539,6 +591,8 @@ def _round_from_atoms_py(
                     if seen[u] != stamp - 1:
                         cur[u] = indptr[u]
                     seen[u] = stamp
+                    trail[n_trail] = u
+                    n_trail += 1
                     stack_e[top] = e
                     top += 1
                     stack_v[top] = u
@@ -634,13 +688,15 @@ def _search_py(
     entry_key: np.ndarray,
     heap_d: np.ndarray,
     heap_v: np.ndarray,
+    use_buckets: bool,
 ) -> tuple[int, int, int]:  # pragma: no cover - compiled by numba
     """Dijkstra on reduced costs from every source up to the nearest sink.
 
     A bucket queue (Dial) over reduced distances below ``_BUCKETS`` first,
     where most phases end (O(1) per trap); when the nearest sink lies beyond
-    them (always so for the bypass, whose arcs cost ``big``), the search is
-    run again with a binary heap. The bypass ``z = M`` is reached from every
+    them (so at first for the bypass, whose arcs cost ``big``), the search is
+    run again with a binary heap; ``use_buckets=False`` goes to the heap at
+    once. The bypass ``z = M`` is reached from every
     settled hole whose bypass is unused and is never left. (The relaxation is
     written out in both loops: numba inlining it as a function ran 2x slower.)
 
@@ -653,7 +709,7 @@ def _search_py(
     n_cand = 0
     reach = _INF
     n_entries = 0
-    for i in range(n_src):
+    for i in range(n_src if use_buckets else 0):
         v = sources[i]
         dist[v] = 0
         touched[n_touched] = v
@@ -663,8 +719,8 @@ def _search_py(
         entry_next[n_entries] = bucket_head[0]
         bucket_head[0] = n_entries
         n_entries += 1
-    overflow = False
-    key = 0
+    overflow = not use_buckets
+    key = 0 if use_buckets else _BUCKETS
     while key < _BUCKETS and key <= reach:
         k = bucket_head[key]
         if k < 0:
@@ -698,9 +754,8 @@ def _search_py(
                     bucket_head[nd] = n_entries
                     n_entries += 1
         for e in range(indptr[u], indptr[u + 1]):
+            # a settled v has dist[v] <= key <= nd: no test of done[v] needed
             v = indices[e]
-            if done[v]:
-                continue
             nd = key + _reduced(back, weight, pot, e, u, v)
             if nd < dist[v]:
                 if dist[v] == _INF:
@@ -755,9 +810,8 @@ def _search_py(
                 dist[z] = nd
                 n = heap_push(heap_d, heap_v, n, nd, z)
         for e in range(indptr[u], indptr[u + 1]):
+            # a settled v has dist[v] <= key <= nd: no test of done[v] needed
             v = indices[e]
-            if done[v]:
-                continue
             nd = key + _reduced(back, weight, pot, e, u, v)
             if nd < dist[v]:
                 if dist[v] == _INF:
@@ -771,14 +825,15 @@ def _search_py(
 if njit is not None:
     _reduced = njit(cache=True, nogil=True, inline="always")(_reduced_py)
     _augment = njit(cache=True, nogil=True)(_augment_py)
+    _reopen = njit(cache=True, nogil=True)(_reopen_py)
     _keep = njit(cache=True, nogil=True)(_keep_py)
     _to_atoms = njit(cache=True, nogil=True)(_to_atoms_py)
     _round_from_sources = njit(cache=True, nogil=True)(_round_from_sources_py)
-    _round_from_atoms = njit(cache=True, nogil=True)(_round_from_atoms_py)
+    _round_from_sinks = njit(cache=True, nogil=True)(_round_from_sinks_py)
     _walks = njit(cache=True, nogil=True)(_walks_py)
     _search = njit(cache=True, nogil=True)(_search_py)
     _transport = njit(cache=True, nogil=True)(_transport_py)
 else:  # pragma: no cover - numba is a declared dependency
-    _reduced, _augment, _keep = _reduced_py, _augment_py, _keep_py
+    _reduced, _augment, _keep, _reopen = _reduced_py, _augment_py, _keep_py, _reopen_py
     _to_atoms, _walks, _search, _transport = _to_atoms_py, _walks_py, _search_py, _transport_py
-    _round_from_sources, _round_from_atoms = _round_from_sources_py, _round_from_atoms_py
+    _round_from_sources, _round_from_sinks = _round_from_sources_py, _round_from_sinks_py
