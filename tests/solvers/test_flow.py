@@ -157,3 +157,23 @@ def test_costs_beyond_the_bucket_queue_stay_exact():
         best, size = lsap_optimum(bgraph, cost, holes, atoms, 3 / 50_000)
         assert len(result) == size
         assert result.cost == round(best * 50_000)
+
+
+@pytest.mark.parametrize("fill", [0.15, 0.3, 0.45])
+def test_many_more_holes_than_atoms_leaves_the_dearest_holes_empty(fill):
+    # most holes must stay empty: the bypass phases decide which, and the filled
+    # set must still be the cheapest of maximum size
+    layout = Layout.from_lattice(
+        "square", 16, 16, target={"shape": "compact", "rows": 12, "cols": 12}
+    )
+    bgraph, rev, _ = setup(layout)
+    mask = layout.target_mask
+    for seed in range(3):
+        occ = np.asarray(load(layout, fill_fraction=fill, seed=seed))
+        holes, atoms = np.flatnonzero(mask & ~occ), np.flatnonzero(~mask & occ)
+        assert holes.size > atoms.size
+        cost = (occ & mask).astype(np.int64)
+        result = transport_walks(bgraph, rev, cost, holes, atoms, scale=1000, hop_cost=1)
+        best, size = lsap_optimum(bgraph, cost, holes, atoms, 1e-3)
+        assert len(result) == size == atoms.size
+        assert result.cost == round(best * 1000)
