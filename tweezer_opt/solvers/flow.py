@@ -22,8 +22,11 @@ fixed. That is what lets the potentials start anywhere valid:
    potentials grow by ``min(d, D)``, so every shortest augmenting walk gets
    reduced cost 0.
 2. Augment along zero-reduced-cost residual walks: rounds of depth-first
-   searches, from the holes or (when fewer) against the arcs from the atoms
-   that step 1 reached, until a round finds none.
+   searches, from the holes left or (when fewer) against the arcs from the
+   sinks that step 1 reached (its atoms, or the holes with a zero-cost
+   bypass arc when ``z`` is the only one), until a round finds none. A
+   search that finds a walk reopens the traps it gave up on (they may have
+   failed only because the walk's own traps were on its stack).
 3. Repeat until every hole has shipped its unit.
 
 Integer costs keep the reduced costs exact. With ``node_cost`` in {0, 1}
@@ -33,23 +36,28 @@ of :func:`~tweezer_opt.solvers.routing.blocker_paths`) the arc cost is
 distinct augmenting-walk costs, so a hop term costs more phases.
 
 What each part bought (issue 10; median ms of the transport alone on 12
-captured ``min_blocker`` shots per geometry, 50 % loading, against the
-previous kernel: zero start, no bypass, Dinic max flows): compact 4900
-targets 209 -> 64, random 76 -> 33, staggered 69 -> 24; at 2025 targets
-32 -> 9.6, 15 -> 8.7, 13 -> 6.2; at 1024, 11.1 -> 5.2, 4.2 -> 2.6,
-4.2 -> 2.2. On compact 4900 shots, the depth-first rounds without BFS levels
-took a third off the old kernel's time, the starting potentials cut the
-phases from ~300 to ~60 (less than half again), and searching from the atoms
-(typically ~100 reached per phase against ~2000 holes left) a further
-quarter. The shots with more holes than atoms are the slow ones (up to 94 ms
-at compact 4900): their last phases reach the bypass, beyond the buckets.
+captured ``min_blocker`` shots per geometry, 6 and 4 at 10 000, 50 %
+loading, against the previous kernel: zero start, no bypass, Dinic max
+flows), compact / random / staggered: 10 000 targets 830 -> 150 (compact),
+269 -> 82 (random); 4900: 211 -> 51, 76 -> 27, 68 -> 22; 2025: 31 -> 8.8,
+15 -> 7.6, 13 -> 5.6; 1024: 10.2 -> 3.9, 4.3 -> 2.4, 4.2 -> 2.1. On compact
+4900 shots, the depth-first rounds without BFS levels took a third off the
+old kernel's time, the starting potentials cut the phases from ~300 to ~60
+(less than half again), searching from the atoms (typically ~100 reached per
+phase against ~2000 holes left) a further quarter, and reopening the traps
+given up on halved the rounds (306 -> 148 on one shot; -10 %). The shots
+with more holes than atoms are the slower ones: their last phases (up to ~30
+at compact 4900) reach the bypass, the first of them beyond the buckets.
 Without the bypass the starting potentials are only valid when every hole
 can be filled, as the choice of the holes left empty needs equal potentials
 on the holes. Tried and not kept: refreshing the potentials from the atoms'
 side before each phase (as many refreshes as phases were needed; 50 -> 75
-ms); a compiled network simplex (LEMON's, via ``pylmcf``; 83-116 ms on the
-same compact shots). The flow has the same optimal cost as before, cut into
-other walks (ties are broken differently).
+ms at compact 4900); several cost levels per search (a level almost always
+leaves a sink unused, which ends the batch: 45 -> 38 phases, 28 -> 33 ms at
+random 4900); a compiled network simplex (LEMON's, via ``pylmcf``; 83-116
+ms on the same compact shots); int32 bucket-queue arrays (no change). The
+flow has the same optimal cost as before, cut into other walks (ties are
+broken differently).
 
 The optimal flow is cut into one walk per filled hole (hole first, then the
 traps the vacancy walks through, then the atom), each without repeated traps.
@@ -222,8 +230,8 @@ def _transport_py(
     for v in range(m):
         arc_max = max(arc_max, weight[v])
     big = arc_max * m + 1  # dearer than any walk: a hole is left empty only if it must be
-    # potentials minus a common offset that every unsettled trap gains each phase,
-    # so that a phase only touches the traps its search settled
+    # step 0; from then on, potentials minus a common offset that every unsettled
+    # trap gains each phase, so that a phase only touches the traps it settled
     pot = _to_atoms(indptr, indices, weight, demand, heap_d, heap_v)
     sup = supply.copy()
     dem = demand.copy()
