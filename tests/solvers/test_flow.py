@@ -33,6 +33,25 @@ def lsap_optimum(bgraph, node_cost, holes, atoms, hop_weight):
     return float(pair[rows[ok], cols[ok]].sum()), int(ok.sum())
 
 
+def assert_valid_walks(result, bgraph, cost, holes, atoms, scale, hop):
+    """Walks from distinct holes to distinct atoms along edges, no trap twice,
+    whose own costs add up to the flow's cost."""
+    edges = {
+        (u, int(v))
+        for u in range(bgraph.n_traps)
+        for v in bgraph.indices[bgraph.indptr[u] : bgraph.indptr[u + 1]]
+    }
+    walks = result.walks()
+    hole_set, atom_set = set(holes.tolist()), set(atoms.tolist())
+    assert len({w[0] for w in walks}) == len(walks) == len({w[-1] for w in walks})
+    for w in walks:
+        assert w[0] in hole_set and w[-1] in atom_set
+        assert len(set(w)) == len(w)
+        assert all((a, b) in edges for a, b in pairwise(w))
+    total = sum(scale * int(cost[w[1:]].sum()) + hop * (len(w) - 1) for w in walks)
+    assert total == result.cost
+
+
 LAYOUTS = [
     Layout.from_lattice("square", 10, 10, target={"shape": "compact", "rows": 6, "cols": 6}),
     Layout.from_lattice("square", 9, 9, target="staggered"),
@@ -141,6 +160,9 @@ def test_more_bad_input_is_refused():
         transport_walks(bgraph, rev, np.zeros(m), np.array([0]), np.array([1]), hop_cost=-1)
     with pytest.raises(InvalidOptionsError, match="too large for exact integer costs"):
         transport_walks(bgraph, rev, np.full(m, 2.0**50), np.array([0]), np.array([1]), scale=4)
+    with pytest.raises(InvalidOptionsError, match=r"scale 1180591620717411303424"):
+        # zero costs, but a scale that int64 weights cannot hold
+        transport_walks(bgraph, rev, np.zeros(m), np.array([0]), np.array([1]), scale=2**70)
 
 
 def test_costs_beyond_the_bucket_queue_stay_exact():
@@ -157,6 +179,7 @@ def test_costs_beyond_the_bucket_queue_stay_exact():
         best, size = lsap_optimum(bgraph, cost, holes, atoms, 3 / 50_000)
         assert len(result) == size
         assert result.cost == round(best * 50_000)
+        assert_valid_walks(result, bgraph, cost, holes, atoms, 50_000, 3)
 
 
 @pytest.mark.parametrize("fill", [0.15, 0.3, 0.45])
@@ -177,3 +200,37 @@ def test_many_more_holes_than_atoms_leaves_the_dearest_holes_empty(fill):
         best, size = lsap_optimum(bgraph, cost, holes, atoms, 1e-3)
         assert len(result) == size == atoms.size
         assert result.cost == round(best * 1000)
+        assert_valid_walks(result, bgraph, cost, holes, atoms, 1000, 1)
+
+
+def test_searches_that_leave_the_bucket_queue_with_atoms_left():
+    # walks dearer than the buckets while atoms are still free: the bucket search
+    # overflows and the phase is searched again with the binary heap
+    bgraph = line_graph([(0, 1), (1, 2), (2, 3), (3, 4)], 5)  # atom 0, hole 2, atom 3, hole 4
+    cost = np.array([0, 1, 0, 0, 0])
+    holes, atoms = np.array([2, 4]), np.array([0, 3])
+    result = transport_walks(
+        bgraph, reverse_arcs(bgraph), cost, holes, atoms, scale=50_000, hop_cost=1
+    )
+    assert sorted(result.walks()) == [[2, 1, 0], [4, 3]]
+    assert result.cost == 50_003
+    assert_valid_walks(result, bgraph, cost, holes, atoms, 50_000, 1)
+    # a free atom in another component, and the bypass beyond the buckets
+    bgraph = line_graph([(0, 1), (1, 2), (3, 4)], 5)
+    holes, atoms = np.array([0, 2]), np.array([1, 4])
+    result = transport_walks(
+        bgraph, reverse_arcs(bgraph), cost, holes, atoms, scale=50_000, hop_cost=1
+    )
+    assert result.walks() == [[0, 1]]
+    assert result.cost == 50_001
+
+
+def test_components_with_more_holes_than_atoms_each():
+    # two lines, each with two holes and one atom: in each the cheaper hole is filled
+    bgraph = line_graph([(0, 1), (1, 2), (2, 3), (4, 5), (5, 6), (6, 7)], 8)
+    cost = np.zeros(8, np.int64)
+    holes, atoms = np.array([0, 2, 4, 7]), np.array([3, 5])
+    result = transport_walks(bgraph, reverse_arcs(bgraph), cost, holes, atoms, scale=1, hop_cost=1)
+    assert sorted(result.walks()) == [[2, 3], [4, 5]]
+    assert result.cost == 2
+    assert_valid_walks(result, bgraph, cost, holes, atoms, 1, 1)

@@ -149,7 +149,12 @@ def transport_walks(
 
     Raises:
         InvalidOptionsError: Negative or non-integer costs, ``node_cost`` of the
-            wrong length, or a trap that is both a hole and an atom.
+            wrong length, costs too large for exact int64 arithmetic, or a trap
+            that is both a hole and an atom.
+
+    ``bgraph`` must hold both directions of every edge (as
+    :meth:`~tweezer_opt.solvers.routing.BlockerGraph.from_graph` builds it):
+    the kernel reads a trap's arcs as its incoming arcs too.
     """
     m = bgraph.n_traps
     cost = np.asarray(node_cost)
@@ -170,12 +175,15 @@ def transport_walks(
     for name, value in (("scale", scale), ("hop_cost", hop_cost)):
         if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
             raise InvalidOptionsError(f"{name} must be an integer >= 0, got {value!r}")
-    # every walk cost, and every potential, must stay far inside int64
+    # every walk cost, and every potential, must stay far inside int64 (a walk
+    # costs <= M arcs, the flow <= M walks); scale and hop_cost count on their
+    # own too, as the weights are computed in int64 before anything is summed
     arc_max = hi * int(scale) + int(hop_cost)
-    if arc_max * m * m >= 2.0**60:  # a walk costs <= M arcs, the flow <= M walks
+    if max(arc_max, float(scale), float(hop_cost)) * m * m >= 2.0**60:
         raise InvalidOptionsError(
-            f"node_cost * scale (up to {hi * int(scale):g}) is too large for "
-            f"exact integer costs on {m} traps; expected at most about 2**60 / M**2"
+            f"node_cost * scale + hop_cost (up to {arc_max:g}; scale {int(scale)}, hop_cost "
+            f"{int(hop_cost)}) is too large for exact integer costs on {m} traps; expected "
+            "each of them at most about 2**60 / M**2"
         )
     supply = np.zeros(m, dtype=np.bool_)
     demand = np.zeros(m, dtype=np.bool_)
