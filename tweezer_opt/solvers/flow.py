@@ -69,6 +69,7 @@ does).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -339,6 +340,8 @@ def _transport_py(
                     big,
                     sources,
                     n_src,
+                    live,
+                    ends_are_atoms,
                     seen,
                     stamp,
                     cur,
@@ -347,7 +350,7 @@ def _transport_py(
                     trail,
                 )
             else:
-                got = _round_from_sinks(
+                got, atoms = _round_from_sinks(
                     indptr,
                     indices,
                     reverse,
@@ -356,9 +359,13 @@ def _transport_py(
                     back,
                     pot,
                     sup,
-                    live,
+                    dem,
+                    byp,
+                    big,
                     ends,
                     n_ends,
+                    live,
+                    ends_are_atoms,
                     seen,
                     stamp,
                     cur,
@@ -366,7 +373,6 @@ def _transport_py(
                     stack_e,
                     trail,
                 )
-                atoms = got if ends_are_atoms else 0
             n_dem -= atoms
             n_src = _keep(sources, n_src, sup)
             kept = 0
@@ -469,157 +475,123 @@ def _reopen_py(
         seen[stack_v[k]] = stamp - 1
 
 
-def _round_from_sources_py(
-    indptr: np.ndarray,
-    indices: np.ndarray,
-    reverse: np.ndarray,
-    weight: np.ndarray,
-    flow: np.ndarray,
-    back: np.ndarray,
-    pot: np.ndarray,
-    sup: np.ndarray,
-    dem: np.ndarray,
-    byp: np.ndarray,
-    big: int,
-    sources: np.ndarray,
-    n_src: int,
-    seen: np.ndarray,
-    stamp: int,
-    cur: np.ndarray,
-    stack_v: np.ndarray,
-    stack_e: np.ndarray,
-    trail: np.ndarray,
-) -> tuple[int, int]:  # pragma: no cover - compiled by numba
-    """Depth-first searches from each source along zero-reduced-cost residual arcs
-    to an atom or a zero-cost bypass; augments each walk found.
+def _make_round(against: bool) -> Callable[..., tuple[int, int]]:
+    """The round below for one direction (``against`` is a constant of the
+    compiled code, so the two directions cost no test in the inner loop; one
+    function with a run-time flag was 3-7 % slower on compact targets)."""
 
-    A trap left without a way on is dead for the rest of the round
-    (``seen == stamp``); the traps of a walk found stay open to the later
-    searches (``stamp - 1``). A trap can be dead only because the way on led
-    through the search's own stack, so a round may miss walks that the next one
-    finds; a round that finds none is a complete search (plain reachability).
+    def _round_py(
+        indptr: np.ndarray,
+        indices: np.ndarray,
+        reverse: np.ndarray,
+        weight: np.ndarray,
+        flow: np.ndarray,
+        back: np.ndarray,
+        pot: np.ndarray,
+        sup: np.ndarray,
+        dem: np.ndarray,
+        byp: np.ndarray,
+        big: int,
+        starts: np.ndarray,
+        n_starts: int,
+        live: np.ndarray,
+        live_atoms: bool,
+        seen: np.ndarray,
+        stamp: int,
+        cur: np.ndarray,
+        stack_v: np.ndarray,
+        stack_e: np.ndarray,
+        trail: np.ndarray,
+    ) -> tuple[int, int]:  # pragma: no cover - compiled by numba
+        """One round of depth-first searches along zero-reduced-cost residual arcs;
+        augments each walk found.
 
-    Returns:
-        Units moved, and how many of them went to atoms.
-    """
-    z = indptr.shape[0] - 1
-    got = 0
-    atoms = 0
-    for i in range(n_src):
-        s = sources[i]
-        if seen[s] == stamp:
-            continue
-        seen[s] = stamp
-        cur[s] = indptr[s]
-        top = 0
-        stack_v[0] = s
-        n_trail = 0
-        while top >= 0:
-            u = stack_v[top]
-            atom = dem[u] and top > 0
-            if atom or (byp[u] and big + pot[u] - pot[z] == 0):
-                _augment(flow, back, reverse, stack_e, top)
-                sup[s] = False
-                if atom:
-                    dem[u] = False
-                    atoms += 1
+        ``against=False``: from each source in ``starts`` to an atom or a zero-cost
+        bypass arc. ``against=True``: against the arcs, from each sink in ``starts``
+        that is still ``live`` (the atoms the phase reached, ``live = dem`` and
+        ``live_atoms``, or the holes with a zero-cost bypass arc, ``live = byp``; a
+        source among them uses its own) to any source; the cheaper side when the
+        sinks are fewer.
+
+        A trap left without a way on is dead for the rest of the round
+        (``seen == stamp``); the traps of a walk found stay open to the later
+        searches (``stamp - 1``), and :func:`_reopen_py` revives the ones it gave up
+        on. A round may still miss walks that the next one finds (a way on through
+        the search's own stack, or through a walk found later); a round that finds
+        none is a complete search (plain reachability).
+
+        Returns:
+            Units moved, and how many of them went to atoms.
+        """
+        z = indptr.shape[0] - 1
+        got = 0
+        atoms = 0
+        for i in range(n_starts):
+            s = starts[i]
+            if seen[s] == stamp or (against and not live[s]):
+                continue
+            seen[s] = stamp
+            cur[s] = indptr[s]
+            top = 0
+            stack_v[0] = s
+            n_trail = 0
+            while top >= 0:
+                u = stack_v[top]
+                if against:
+                    end = sup[u]
                 else:
-                    byp[u] = False  # u stays empty; its own unit, if it left, took u's walk
-                got += 1
-                _reopen(seen, stamp, trail, n_trail, stack_v, top)
-                break
-            advanced = False
-            while cur[u] < indptr[u + 1]:
-                e = cur[u]
-                v = indices[e]
-                if seen[v] != stamp and _reduced(back, weight, pot, e, u, v) == 0:
-                    if seen[v] != stamp - 1:
-                        cur[v] = indptr[v]
-                    seen[v] = stamp
-                    trail[n_trail] = v
-                    n_trail += 1
-                    stack_e[top] = e
-                    top += 1
-                    stack_v[top] = v
-                    advanced = True
+                    atom = dem[u] and top > 0
+                    end = atom or (byp[u] and big + pot[u] - pot[z] == 0)
+                if end:
+                    _augment(flow, back, reverse, stack_e, top)
+                    got += 1
+                    if against:
+                        sup[u] = False
+                        atoms += live_atoms
+                        live[s] = False
+                    else:
+                        sup[s] = False
+                        if atom:
+                            dem[u] = False
+                            atoms += 1
+                        else:
+                            byp[u] = False  # u stays empty; its unit, if it left, took u's walk
+                    _reopen(seen, stamp, trail, n_trail, stack_v, top)
                     break
-                cur[u] += 1
-            if not advanced:
-                top -= 1
-                if top >= 0:
-                    cur[stack_v[top]] += 1
-    return got, atoms
+                advanced = False
+                while cur[u] < indptr[u + 1]:
+                    f = cur[u]
+                    v = indices[f]
+                    if seen[v] != stamp:
+                        if against:  # the arc v -> u
+                            e = reverse[f]
+                            zero = _reduced(back, weight, pot, e, v, u) == 0
+                        else:
+                            e = f
+                            zero = _reduced(back, weight, pot, e, u, v) == 0
+                        if zero:
+                            if seen[v] != stamp - 1:
+                                cur[v] = indptr[v]
+                            seen[v] = stamp
+                            trail[n_trail] = v
+                            n_trail += 1
+                            stack_e[top] = e
+                            top += 1
+                            stack_v[top] = v
+                            advanced = True
+                            break
+                    cur[u] += 1
+                if not advanced:
+                    top -= 1
+                    if top >= 0:
+                        cur[stack_v[top]] += 1
+        return got, atoms
+
+    return _round_py
 
 
-def _round_from_sinks_py(
-    indptr: np.ndarray,
-    indices: np.ndarray,
-    reverse: np.ndarray,
-    weight: np.ndarray,
-    flow: np.ndarray,
-    back: np.ndarray,
-    pot: np.ndarray,
-    sup: np.ndarray,
-    live: np.ndarray,
-    sinks: np.ndarray,
-    n_sinks: int,
-    seen: np.ndarray,
-    stamp: int,
-    cur: np.ndarray,
-    stack_v: np.ndarray,
-    stack_e: np.ndarray,
-    trail: np.ndarray,
-) -> int:  # pragma: no cover - compiled by numba
-    """The same searches against the arcs, from the ends ``sinks[:n_sinks]`` that
-    the phase reached, to any source (the cheaper side when they are fewer):
-    atoms (``live = dem``), or holes whose zero-cost bypass arc ends the walk
-    (``live = byp``; a source among them uses its own). A sink is used up
-    when ``live`` turns ``False``.
-
-    Returns:
-        Units moved.
-    """
-    got = 0
-    for i in range(n_sinks):
-        t = sinks[i]
-        if not live[t] or seen[t] == stamp:
-            continue
-        seen[t] = stamp
-        cur[t] = indptr[t]
-        top = 0
-        stack_v[0] = t
-        n_trail = 0
-        while top >= 0:
-            v = stack_v[top]
-            if sup[v]:
-                _augment(flow, back, reverse, stack_e, top)
-                sup[v] = False
-                live[t] = False
-                got += 1
-                _reopen(seen, stamp, trail, n_trail, stack_v, top)
-                break
-            advanced = False
-            while cur[v] < indptr[v + 1]:
-                f = cur[v]
-                u = indices[f]
-                e = reverse[f]  # the arc u -> v
-                if seen[u] != stamp and _reduced(back, weight, pot, e, u, v) == 0:
-                    if seen[u] != stamp - 1:
-                        cur[u] = indptr[u]
-                    seen[u] = stamp
-                    trail[n_trail] = u
-                    n_trail += 1
-                    stack_e[top] = e
-                    top += 1
-                    stack_v[top] = u
-                    advanced = True
-                    break
-                cur[v] += 1
-            if not advanced:
-                top -= 1
-                if top >= 0:
-                    cur[stack_v[top]] += 1
-    return got
+_round_from_sources_py = _make_round(False)
+_round_from_sinks_py = _make_round(True)
 
 
 def _walks_py(
