@@ -375,12 +375,8 @@ def _transport_py(
                 )
             n_dem -= atoms
             n_src = _keep(sources, n_src, sup)
-            kept = 0
-            for i in range(n_ends):
-                if ends[i] == z or live[ends[i]]:
-                    ends[kept] = ends[i]
-                    kept += 1
-            n_ends = kept
+            if not to_bypass:  # (with the bypass among the ends, rounds start at the sources)
+                n_ends = _keep(ends, n_ends, live)
             if got == 0:
                 break
     # --- 3. total cost and one walk per filled hole
