@@ -617,13 +617,10 @@ def _start(st) -> bool:  # pragma: no cover - numba
                     top += 1
             c_len[k] = top - c_off[k]
         sc[_C_TOP] = top
-        for k in range(n):
-            if indeg[k] == 0 and not _heap_push(heap_k, heap_i, sc, _HEAP_N, key[k], k):
-                return False
-    else:
-        for k in range(n):
-            if not _heap_push(heap_k, heap_i, sc, _HEAP_N, key[k], k):
-                return False
+    # ready: every walk nothing has to precede (without precedence indeg stays 0)
+    for k in range(n):
+        if indeg[k] == 0 and not _heap_push(heap_k, heap_i, sc, _HEAP_N, key[k], k):
+            return False
     by_k, by_i = st[_BY_K], st[_BY_I]
     for k in range(n):
         if not _heap_push(by_k, by_i, sc, _BY_N, key[k], k):
