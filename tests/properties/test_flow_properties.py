@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-from itertools import pairwise
-
 import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from tests.solvers.test_flow import lsap_optimum
+from tests.solvers.test_flow import assert_valid_walks, lsap_optimum
 from tweezer_opt.geometry.graph import MoveGraph
 from tweezer_opt.solvers.flow import reverse_arcs, transport_walks
 from tweezer_opt.solvers.routing import BlockerGraph
@@ -38,10 +36,4 @@ def test_transport_is_an_optimal_maximum_assignment(case, hop):
         best, size = 0.0, 0
     assert len(walks) == size
     assert result.cost == round(best * scale)
-    edges = {tuple(e) for e in graph.edges.tolist()}
-    edges |= {(b, a) for a, b in edges}
-    hole_set, atom_set = set(holes.tolist()), set(atoms.tolist())
-    for w in walks:
-        assert w[0] in hole_set and w[-1] in atom_set and len(set(w)) == len(w)
-        assert all((a, b) in edges for a, b in pairwise(w))
-    assert len({w[-1] for w in walks}) == len(walks)
+    assert_valid_walks(result, bgraph, cost, holes, atoms, scale, hop)

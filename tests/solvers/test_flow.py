@@ -18,8 +18,7 @@ from tweezer_opt.solvers.routing import BlockerGraph, blocker_paths
 def setup(layout: Layout):
     graph = MoveGraph.from_layout(layout)
     bgraph = BlockerGraph.from_graph(graph)
-    edges = {tuple(e) for e in graph.edges.tolist()}
-    return bgraph, reverse_arcs(bgraph), edges | {(b, a) for a, b in edges}
+    return bgraph, reverse_arcs(bgraph)
 
 
 def lsap_optimum(bgraph, node_cost, holes, atoms, hop_weight):
@@ -63,7 +62,7 @@ LAYOUTS = [
 @pytest.mark.parametrize("layout", LAYOUTS, ids=lambda lay: lay.name or "layout")
 @pytest.mark.parametrize("hop", [0, 1])
 def test_cost_equals_the_all_pairs_assignment_and_walks_are_valid(layout, hop):
-    bgraph, rev, edges = setup(layout)
+    bgraph, rev = setup(layout)
     mask = layout.target_mask
     for seed in range(6):
         occ = np.asarray(load(layout, fill_fraction=0.3 + 0.08 * seed, seed=seed))
@@ -78,19 +77,12 @@ def test_cost_equals_the_all_pairs_assignment_and_walks_are_valid(layout, hop):
             assert result.cost == round(best * 1000)
         else:
             assert result.cost == round(best)
-        assert len({w[0] for w in walks}) == len(walks) == len({w[-1] for w in walks})
-        for w in walks:
-            assert w[0] in set(holes.tolist()) and w[-1] in set(atoms.tolist())
-            assert len(set(w)) == len(w)  # no trap twice
-            assert all((a, b) in edges for a, b in pairwise(w))
-        # the walks' own costs add up to the flow's cost
-        total = sum(scale * int(cost[w[1:]].sum()) + hop * (len(w) - 1) for w in walks)
-        assert total == result.cost
+        assert_valid_walks(result, bgraph, cost, holes, atoms, scale, hop)
 
 
 def test_fewer_atoms_than_holes_fills_the_cheapest_holes():
     layout = Layout.from_lattice("square", 8, 8, target={"shape": "compact", "rows": 6, "cols": 6})
-    bgraph, rev, _ = setup(layout)
+    bgraph, rev = setup(layout)
     mask = layout.target_mask
     occ = np.zeros(layout.n_traps, dtype=bool)
     reservoir = np.flatnonzero(~mask)
@@ -130,7 +122,7 @@ def test_unreachable_holes_and_empty_inputs():
 
 def test_bad_input_is_refused():
     layout = LAYOUTS[0]
-    bgraph, rev, _ = setup(layout)
+    bgraph, rev = setup(layout)
     m = layout.n_traps
     with pytest.raises(InvalidOptionsError, match="non-negative integers"):
         transport_walks(bgraph, rev, -np.ones(m), np.array([0]), np.array([1]))
@@ -144,7 +136,7 @@ def test_bad_input_is_refused():
 
 def test_more_bad_input_is_refused():
     layout = LAYOUTS[0]
-    bgraph, rev, _ = setup(layout)
+    bgraph, rev = setup(layout)
     m = layout.n_traps
     inf = np.zeros(m)
     inf[4] = np.inf
@@ -169,7 +161,7 @@ def test_costs_beyond_the_bucket_queue_stay_exact():
     # walks dearer than the 2**14 reduced distances of the bucket queue: the
     # searches fall back to the binary heap, and the bypass is beyond the buckets
     layout = LAYOUTS[0]
-    bgraph, rev, _ = setup(layout)
+    bgraph, rev = setup(layout)
     mask = layout.target_mask
     for seed, fill in ((0, 0.35), (1, 0.5), (2, 0.65)):
         occ = np.asarray(load(layout, fill_fraction=fill, seed=seed))
@@ -189,7 +181,7 @@ def test_many_more_holes_than_atoms_leaves_the_dearest_holes_empty(fill):
     layout = Layout.from_lattice(
         "square", 16, 16, target={"shape": "compact", "rows": 12, "cols": 12}
     )
-    bgraph, rev, _ = setup(layout)
+    bgraph, rev = setup(layout)
     mask = layout.target_mask
     for seed in range(3):
         occ = np.asarray(load(layout, fill_fraction=fill, seed=seed))
