@@ -45,9 +45,11 @@ flows), compact / random / staggered: 10 000 targets 830 -> 150 (compact),
 old kernel's time, the starting potentials cut the phases from ~300 to ~60
 (less than half again), searching from the atoms (typically ~100 reached per
 phase against ~2000 holes left) a further quarter, and reopening the traps
-given up on halved the rounds (306 -> 148 on one shot; -10 %). The shots
-with more holes than atoms are the slower ones: their last phases (up to ~30
-at compact 4900) reach the bypass, the first of them beyond the buckets.
+given up on halved the rounds (306 -> 148 on one shot; -10 %). Later, the
+search's zero-cost arcs on a stack instead of bucket entries: 2-7 % (best of
+9 runs on the same shots, N = 1024-10 000). The shots with more holes than
+atoms are the slower ones: their last phases (up to ~30 at compact 4900)
+reach the bypass, the first of them beyond the buckets.
 Without the bypass the starting potentials are only valid when every hole
 can be filled, as the choice of the holes left empty needs equal potentials
 on the holes. Tried and not kept: refreshing the potentials from the atoms'
@@ -55,7 +57,13 @@ side before each phase (as many refreshes as phases were needed; 50 -> 75
 ms at compact 4900); several cost levels per search (a level almost always
 leaves a sink unused, which ends the batch: 45 -> 38 phases, 28 -> 33 ms at
 random 4900); a compiled network simplex (LEMON's, via ``pylmcf``; 83-116
-ms on the same compact shots); int32 bucket-queue arrays (no change). The
+ms on the same compact shots); int32 bucket-queue arrays (no change);
+searching from one hole at a time once few are left (each hole's zero-cost
+region is large: slower from 32 holes left); stopping the search at the
+first sink (more phases, no faster); augmenting along the search's own
+shortest-walk tree before the rounds, skipping them when that fills every
+sink reached (random targets 5-10 % faster, but other walks of the same
+cost: compact targets then took 0.5-0.9 % more moves after blocker sharing). The
 flow has the same optimal cost as before, cut into other walks (ties are
 broken differently).
 
@@ -683,6 +691,8 @@ def _search_py(
     once. The bypass ``z = M`` is reached from every
     settled hole whose bypass is unused and is never left. (The relaxation is
     written out in both loops: numba inlining it as a function ran 2x slower.)
+    A trap reached at the key being settled (over an arc of reduced cost 0,
+    most of them) waits on a plain stack rather than in a bucket entry.
 
     Returns:
         Reduced distance of the nearest sink (``_INF``: none), traps touched,
@@ -693,6 +703,7 @@ def _search_py(
     n_cand = 0
     reach = _INF
     n_entries = 0
+    zstack = np.empty(dist.shape[0], dtype=np.int64)  # (small next to a phase's work)
     for i in range(n_src if use_buckets else 0):
         v = sources[i]
         dist[v] = 0
@@ -705,15 +716,20 @@ def _search_py(
         n_entries += 1
     overflow = not use_buckets
     key = 0 if use_buckets else _BUCKETS
+    ztop = 0  # traps settled at the current key, waiting (no bucket entry needed)
     while key < _BUCKETS and key <= reach:
-        k = bucket_head[key]
-        if k < 0:
-            key += 1
-            continue
-        bucket_head[key] = entry_next[k]
-        u = entry_node[k]
-        if done[u] or dist[u] != key:
-            continue
+        if ztop > 0:
+            ztop -= 1
+            u = zstack[ztop]
+        else:
+            k = bucket_head[key]
+            if k < 0:
+                key += 1
+                continue
+            bucket_head[key] = entry_next[k]
+            u = entry_node[k]
+            if done[u] or dist[u] != key:
+                continue
         done[u] = True
         if u == z or dem[u]:  # a sink: a candidate end of this phase's walks
             if reach == _INF:
@@ -722,8 +738,9 @@ def _search_py(
             n_cand += 1
             if u == z:
                 continue
+        pu = pot[u]
         if byp[u]:  # the bypass
-            nd = key + big + pot[u] - pot[z]
+            nd = key + big + pu - pot[z]
             if nd < dist[z]:
                 if dist[z] == _INF:
                     touched[n_touched] = z
@@ -737,16 +754,23 @@ def _search_py(
                     entry_next[n_entries] = bucket_head[nd]
                     bucket_head[nd] = n_entries
                     n_entries += 1
+        base = key + pu
+        wu = weight[u]
         for e in range(indptr[u], indptr[u + 1]):
             # a settled v has dist[v] <= key <= nd: no test of done[v] needed
+            # (the reduced cost of _reduced_py, with u's terms read once)
             v = indices[e]
-            nd = key + _reduced(back, weight, pot, e, u, v)
-            if nd < dist[v]:
-                if dist[v] == _INF:
+            nd = base + (-wu if back[e] > 0 else weight[v]) - pot[v]
+            dv = dist[v]
+            if nd < dv:
+                if dv == _INF:
                     touched[n_touched] = v
                     n_touched += 1
                 dist[v] = nd
-                if nd >= _BUCKETS:
+                if nd == key:
+                    zstack[ztop] = v
+                    ztop += 1
+                elif nd >= _BUCKETS:
                     overflow = True
                 else:
                     entry_node[n_entries] = v
