@@ -27,10 +27,12 @@ so the caller can stop between walks when its time budget runs out.
 State (one tuple of arrays, slots named below): walk ``k``'s current walk
 (hole first) is ``pool[p_off[k]:p_off[k] + p_len[k]]``; the waiting walks whose
 holes it crosses are ``cpool[c_off[k]:c_off[k] + c_len[k]]``; the walks
-crossing trap ``v`` form a doubly linked list of nodes from ``head[v]`` (node
-``pnode[i]`` belongs to pool position ``i``), so a walk joins or leaves a trap
-in O(1). Pools only grow; a pool that would overflow stops the run, and
-:class:`WalkRunner` runs the shot again with larger pools.
+crossing trap ``v`` form a doubly linked list from ``head[v]`` whose nodes
+are the pool positions themselves (position ``i`` of a walk's interior is
+linked into the list of trap ``pool[i]``), so a walk joins or leaves a trap in
+O(1), and leaving walks its own positions in order. Pools only grow; a pool
+that would overflow stops the run, and :class:`WalkRunner` runs the shot again
+with larger pools.
 """
 
 from __future__ import annotations
@@ -44,16 +46,15 @@ from tweezer_opt.solvers.routing import BlockerGraph, _bucket_many, _dijkstra_ma
 __all__ = ["WalkRunner", "check_walks", "split_moves"]
 
 # scalar slots (``sc``)
-_P_TOP, _C_TOP, _N_WALKS, _HEAP_N, _BY_N, _MF_TOP, _MO_N, _FREE = 0, 1, 2, 3, 4, 5, 6, 7
-_ERROR, _REROUTED, _DEFERRED, _WAITING, _NODE_TOP, _STEPS = 8, 9, 10, 11, 12, 13
-_N_SCALARS = 14
+_P_TOP, _C_TOP, _N_WALKS, _HEAP_N, _BY_N, _MF_TOP, _MO_N = 0, 1, 2, 3, 4, 5, 6
+_ERROR, _REROUTED, _DEFERRED, _WAITING, _STEPS = 7, 8, 9, 10, 11
+_N_SCALARS = 12
 _OVERFLOW = -1  # ``sc[_ERROR]``: a pool is full; > 0: trap + 1 of a move that was not clear
 
 # state tuple slots
 (
     _SC,
     _POOL,
-    _PNODE,
     _P_OFF,
     _P_LEN,
     _CPOOL,
@@ -67,7 +68,6 @@ _OVERFLOW = -1  # ``sc[_ERROR]``: a pool is full; > 0: trap + 1 of a move that w
     _HOLE_OF,
     _HEAD,
     _N_WALK,
-    _N_IDX,
     _N_NEXT,
     _N_PREV,
     _HEAP_K,
@@ -86,7 +86,7 @@ _OVERFLOW = -1  # ``sc[_ERROR]``: a pool is full; > 0: trap + 1 of a move that w
     _LENGTHS,
     _PARAMS,
     _FLAGS,
-) = range(35)
+) = range(33)
 # float params: unit length, distance weight, reservoir pass cost; flags: share, precedence, bucket
 _UNIT, _DW, _RPC = 0, 1, 2
 _SHARE, _PRECEDENCE, _BUCKET = 0, 1, 2
@@ -187,71 +187,53 @@ def _pair(a: int, b: int) -> np.ndarray:  # pragma: no cover - numba
 
 
 # The per-trap helpers take only the arrays they touch: passing the whole state
-# tuple (35 arrays, copied by value) to a call made once per trap costs more
+# tuple (33 arrays, copied by value) to a call made once per trap costs more
 # than the work itself.
 @njit(cache=True, inline="always")
-def _unlink(head, nxt, prv, n_idx, pool, sc, node: int) -> None:  # pragma: no cover - numba
-    """Take ``node`` out of its trap's crosser list and free it."""
+def _unlink(head, nxt, prv, pool, node: int) -> None:  # pragma: no cover - numba
+    """Take pool position ``node`` out of its trap's crosser list."""
     n, p = nxt[node], prv[node]
     if p >= 0:
         nxt[p] = n
     else:
-        head[pool[n_idx[node]]] = n
+        head[pool[node]] = n
     if n >= 0:
         prv[n] = p
-    nxt[node] = sc[_FREE]
-    sc[_FREE] = node
 
 
 @njit(cache=True, inline="always")
-def _link(head, nxt, prv, n_idx, n_walk, sc, k: int, v: int, at: int) -> int:  # pragma: no cover
-    """A crosser node for walk ``k`` at pool position ``at`` (trap ``v``); -1 if full."""
-    node = sc[_FREE]
-    if node >= 0:
-        sc[_FREE] = nxt[node]
-    else:
-        node = sc[_NODE_TOP]
-        if node >= nxt.shape[0]:
-            sc[_ERROR] = _OVERFLOW
-            return -1
-        sc[_NODE_TOP] = node + 1
-    n_walk[node] = k
-    n_idx[node] = at
-    prv[node] = -1
-    nxt[node] = head[v]
+def _link(head, nxt, prv, n_walk, k: int, v: int, at: int) -> None:  # pragma: no cover
+    """Pool position ``at`` (trap ``v``) of walk ``k`` joins the crossers of ``v``."""
+    n_walk[at] = k
+    prv[at] = -1
+    nxt[at] = head[v]
     if head[v] >= 0:
-        prv[head[v]] = node
-    head[v] = node
-    return node
+        prv[head[v]] = at
+    head[v] = at
 
 
 @njit(cache=True)
 def _set_path(st, k: int, path: np.ndarray) -> bool:  # pragma: no cover - numba
     """Replace walk ``k`` (copied into the pool) and its ordering constraints."""
-    sc, pool, pnode = st[_SC], st[_POOL], st[_PNODE]
+    sc, pool = st[_SC], st[_POOL]
     flags = st[_FLAGS]
     n = path.shape[0]
     top = sc[_P_TOP]
     if top + n > pool.shape[0] or sc[_C_TOP] + n > st[_CPOOL].shape[0]:
         sc[_ERROR] = _OVERFLOW
         return False
-    head, nxt, prv, n_idx, n_walk = st[_HEAD], st[_N_NEXT], st[_N_PREV], st[_N_IDX], st[_N_WALK]
-    if flags[_SHARE]:
+    head, nxt, prv, n_walk = st[_HEAD], st[_N_NEXT], st[_N_PREV], st[_N_WALK]
+    if flags[_SHARE]:  # the interior of a walk is always linked
         off = st[_P_OFF][k]
         for i in range(off + 1, off + st[_P_LEN][k] - 1):
-            if pnode[i] >= 0:
-                _unlink(head, nxt, prv, n_idx, pool, sc, pnode[i])
+            _unlink(head, nxt, prv, pool, i)
     pool[top : top + n] = path
-    pnode[top : top + n] = -1
     st[_P_OFF][k] = top
     st[_P_LEN][k] = n
     sc[_P_TOP] = top + n
     if flags[_SHARE]:
         for i in range(top + 1, top + n - 1):
-            node = _link(head, nxt, prv, n_idx, n_walk, sc, k, pool[i], i)
-            if node < 0:
-                return False
-            pnode[i] = node
+            _link(head, nxt, prv, n_walk, k, pool[i], i)
     if not flags[_PRECEDENCE]:
         return True
     cpool, c_off, c_len = st[_CPOOL], st[_C_OFF], st[_C_LEN]
@@ -584,15 +566,12 @@ def _start(st) -> bool:  # pragma: no cover - numba
     p_off, p_len = st[_P_OFF], st[_P_LEN]
     heap_k, heap_i = st[_HEAP_K], st[_HEAP_I]
     if flags[_SHARE]:
-        pool, pnode = st[_POOL], st[_PNODE]
-        head, nxt, prv, n_idx, n_walk = st[_HEAD], st[_N_NEXT], st[_N_PREV], st[_N_IDX], st[_N_WALK]
+        pool = st[_POOL]
+        head, nxt, prv, n_walk = st[_HEAD], st[_N_NEXT], st[_N_PREV], st[_N_WALK]
         for k in range(n):
             off = p_off[k]
             for i in range(off + 1, off + p_len[k] - 1):
-                node = _link(head, nxt, prv, n_idx, n_walk, sc, k, pool[i], i)
-                if node < 0:
-                    return False
-                pnode[i] = node
+                _link(head, nxt, prv, n_walk, k, pool[i], i)
     if flags[_PRECEDENCE]:
         # the waiting walks whose holes each walk crosses (what _set_path computes)
         pool, cpool, c_off, c_len, hole_of = (
@@ -655,21 +634,20 @@ def _steps(st, max_steps: int) -> None:  # pragma: no cover - numba
         sc[_WAITING] += added - 1
 
 
-# The entry point takes the state as separate arguments: a tuple of 35 arrays
+# The entry point takes the state as separate arguments: a tuple of 33 arrays
 # is slow to type-check at the Python boundary (~0.3 ms a call).
 # fmt: off
 @njit(cache=True)
 def _entry(
     a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15, a16, a17,
-    a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31, a32, a33,
-    a34,
+    a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31, a32,
     max_steps,
 ) -> None:  # pragma: no cover - numba
     """``max_steps < 0``: :func:`_start`; else :func:`_steps` up to ``max_steps`` walks."""
     st = (
         a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15, a16,
         a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31,
-        a32, a33, a34,
+        a32,
     )
     if max_steps < 0:
         _start(st)
@@ -893,15 +871,11 @@ class WalkRunner:
         sc[_P_TOP] = total
         sc[_N_WALKS] = n
         sc[_WAITING] = n
-        sc[_FREE] = -1
         self.occupied = self._occupied.copy()
-        pnode = np.empty(pool, dtype=np.int64)
-        pnode[:total] = -1
         mo = np.zeros(pool + 1, dtype=np.int64)
         self.state = (
             sc,
             pool_arr,
-            pnode,  # crosser node of each pool position
             p_off,
             p_len,
             np.empty(pool, dtype=np.int64),  # cross lists
@@ -913,11 +887,10 @@ class WalkRunner:
             np.zeros(walks, dtype=np.bool_),  # stale
             owner,
             hole_of,
-            np.full(m, -1, dtype=np.int64),  # crosser list head per trap
-            np.empty(pool, dtype=np.int64),  # node: walk
-            np.empty(pool, dtype=np.int64),  # node: pool position
-            np.empty(pool, dtype=np.int64),  # node: next
-            np.empty(pool, dtype=np.int64),  # node: previous
+            np.full(m, -1, dtype=np.int64),  # crosser list head per trap (a pool position)
+            np.empty(pool, dtype=np.int64),  # pool position: its walk
+            np.empty(pool, dtype=np.int64),  # pool position: next crosser of its trap
+            np.empty(pool, dtype=np.int64),  # pool position: previous crosser
             np.empty(pool),  # ready heap
             np.empty(pool, dtype=np.int64),
             np.empty(walks),  # every walk by key
