@@ -69,6 +69,20 @@ def test_chunks_and_tiny_pools_give_the_same_moves(planner, seed):
     np.testing.assert_array_equal(plan_final(occ, moves), whole.occupied)
 
 
+def test_int64_crosser_lists_give_the_same_moves(planner, monkeypatch):
+    # the crosser lists are int32 unless the pool is too large for it (>= 2**31
+    # positions, far beyond memory here): force the int64 arrays on a small shot
+    import tweezer_opt.solvers.walks as walks
+
+    occ = np.asarray(load(LAYOUT, seed=1))
+    moves = runner(planner, occ).step(1 << 40)
+    assert runner(planner, occ).state[walks._HEAD].dtype == np.int32
+    monkeypatch.setattr(walks, "_LINK32_LIMIT", 0)
+    wide = runner(planner, occ)
+    assert wide.state[walks._HEAD].dtype == np.int64
+    assert wide.step(1 << 40) == moves
+
+
 def plan_final(occ: np.ndarray, moves: list[list[int]]) -> np.ndarray:
     out = occ.copy()
     for m in moves:

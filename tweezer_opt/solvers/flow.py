@@ -260,6 +260,7 @@ def _transport_py(
     entry_next = np.empty(cap, dtype=np.int64)
     entry_key = np.empty(cap, dtype=np.int64)
     touched = np.empty(m + 1, dtype=np.int64)
+    zstack = np.empty(m + 1, dtype=np.int64)
     cand = np.empty(m + 1, dtype=np.int64)
     cur = np.empty(m, dtype=np.int64)
     seen = np.zeros(m, dtype=np.int64)
@@ -297,6 +298,7 @@ def _transport_py(
             dist,
             done,
             touched,
+            zstack,
             cand,
             bucket_head,
             entry_node,
@@ -654,7 +656,10 @@ def _reduced_py(
 ) -> int:  # pragma: no cover - compiled by numba
     """Reduced cost of the residual arc ``u -> v`` (CSR arc ``e``): cancelling flow
     on ``v -> u`` when there is some (``back[e] > 0``; cost ``-weight[u]``, always
-    the cheaper), else pushing along ``u -> v`` (cost ``weight[v]``)."""
+    the cheaper), else pushing along ``u -> v`` (cost ``weight[v]``).
+
+    The bucket loop of :func:`_search_py` writes the same sum out (with ``u``'s
+    terms read once): a change here must be made there too."""
     w = -weight[u] if back[e] > 0 else weight[v]
     return w + pot[u] - pot[v]
 
@@ -673,6 +678,7 @@ def _search_py(
     dist: np.ndarray,
     done: np.ndarray,
     touched: np.ndarray,
+    zstack: np.ndarray,
     cand: np.ndarray,
     bucket_head: np.ndarray,
     entry_node: np.ndarray,
@@ -692,7 +698,8 @@ def _search_py(
     settled hole whose bypass is unused and is never left. (The relaxation is
     written out in both loops: numba inlining it as a function ran 2x slower.)
     A trap reached at the key being settled (over an arc of reduced cost 0,
-    most of them) waits on a plain stack rather than in a bucket entry.
+    most of them) waits on the plain stack ``zstack`` (at most M + 1 entries:
+    each trap is pushed at most once) rather than in a bucket entry.
 
     Returns:
         Reduced distance of the nearest sink (``_INF``: none), traps touched,
@@ -703,7 +710,6 @@ def _search_py(
     n_cand = 0
     reach = _INF
     n_entries = 0
-    zstack = np.empty(dist.shape[0], dtype=np.int64)  # (small next to a phase's work)
     for i in range(n_src if use_buckets else 0):
         v = sources[i]
         dist[v] = 0
@@ -716,7 +722,7 @@ def _search_py(
         n_entries += 1
     overflow = not use_buckets
     key = 0 if use_buckets else _BUCKETS
-    ztop = 0  # traps settled at the current key, waiting (no bucket entry needed)
+    ztop = 0  # traps reached at the current key, not settled yet (no bucket entry)
     while key < _BUCKETS and key <= reach:
         if ztop > 0:
             ztop -= 1

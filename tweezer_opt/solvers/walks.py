@@ -29,8 +29,11 @@ State (one tuple of arrays, slots named below): walk ``k``'s current walk
 holes it crosses are ``cpool[c_off[k]:c_off[k] + c_len[k]]``; the walks
 crossing trap ``v`` form a doubly linked list from ``head[v]`` whose nodes
 are the pool positions themselves (position ``i`` of a walk's interior is
-linked into the list of trap ``pool[i]``), so a walk joins or leaves a trap in
-O(1), and leaving walks its own positions in order. Pools only grow; a pool
+linked into the list of trap ``pool[i]``; ``_N_WALK``, ``_N_NEXT`` and
+``_N_PREV`` are indexed by pool position), so a walk joins or leaves a trap
+in O(1), and a walk that leaves unlinks its own positions in order. The lists
+are kept only with ``share_blockers`` (otherwise every ``head`` stays -1; the
+code that reads them runs only then). Pools only grow; a pool
 that would overflow stops the run, and :class:`WalkRunner` runs the shot again
 with larger pools.
 """
@@ -49,6 +52,8 @@ __all__ = ["WalkRunner", "check_walks", "split_moves"]
 _P_TOP, _C_TOP, _N_WALKS, _HEAP_N, _BY_N, _MF_TOP, _MO_N = 0, 1, 2, 3, 4, 5, 6
 _ERROR, _REROUTED, _DEFERRED, _WAITING, _STEPS = 7, 8, 9, 10, 11
 _N_SCALARS = 12
+# crosser lists in int32 below this many pool positions and walks (int64 beyond)
+_LINK32_LIMIT = int(np.iinfo(np.int32).max)
 _OVERFLOW = -1  # ``sc[_ERROR]``: a pool is full; > 0: trap + 1 of a move that was not clear
 
 # state tuple slots
@@ -875,7 +880,7 @@ class WalkRunner:
         mo = np.zeros(pool + 1, dtype=np.int64)
         # the crosser lists in int32 where the pool allows: 9-13 % faster runs on
         # compact targets (less memory traffic), the same moves
-        link = np.int32 if max(pool, walks) < np.iinfo(np.int32).max else np.int64
+        link = np.int32 if max(pool, walks) < _LINK32_LIMIT else np.int64
         self.state = (
             sc,
             pool_arr,
