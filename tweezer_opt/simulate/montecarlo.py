@@ -321,7 +321,10 @@ def _run_dask(
             f"{type(scheduler).__name__}"
         )
     try:
-        job_future = client.scatter(job, broadcast=True)
+        # a random key, not the content hash: two runs of the same job from two
+        # clients would share one key, and the first to finish would release the
+        # data under the other's tasks ("lost dependencies")
+        job_future = client.scatter(job, broadcast=True, hash=False)
         futures = {
             client.submit(_run_chunk, job_future, entropy, list(ch), pure=False): ch
             for ch in chunks
