@@ -33,9 +33,9 @@ linked into the list of trap ``pool[i]``; ``_N_WALK``, ``_N_NEXT`` and
 ``_N_PREV`` are indexed by pool position), so a walk joins or leaves a trap
 in O(1), and a walk that leaves unlinks its own positions in order. The lists
 are kept only with ``share_blockers`` (otherwise every ``head`` stays -1; the
-code that reads them runs only then). Pools only grow; a pool
-that would overflow stops the run, and :class:`WalkRunner` runs the shot again
-with larger pools.
+code that reads them runs only then). Pools only grow; a pool that would
+overflow stops the run, and :class:`WalkRunner` runs the shot again with
+larger pools.
 """
 
 from __future__ import annotations
