@@ -69,6 +69,33 @@ def test_chunks_and_tiny_pools_give_the_same_moves(planner, seed):
     np.testing.assert_array_equal(plan_final(occ, moves), whole.occupied)
 
 
+@pytest.mark.parametrize("share", [True, False])
+def test_a_crossing_cycle_is_broken_by_swapping_tails(share):
+    # on a line 0-5: walk A fills hole 1 from atom 4 across hole 3, walk B fills
+    # hole 3 from atom 0 across hole 1; each must run before the other (a cycle):
+    # the deepest runs after the two swap tails, so each hole takes its near atom
+    layout = Layout.from_lattice("square", 1, 6, target=[1, 2, 3])
+    prep = Planner(layout, "min_blocker").prepared
+    occ = np.array([True, False, True, False, True, False])  # trap 2: a blocker
+    flat, offsets = np.array([1, 2, 3, 4, 3, 2, 1, 0]), np.array([0, 4, 8])
+    run = WalkRunner(
+        prep.bgraph,
+        flat,
+        offsets,
+        occ,
+        occ.copy(),
+        prep.context.target_mask,
+        prep.depth_um,
+        share_blockers=share,
+        precedence=True,
+        reservoir_pass_cost=0.0,
+        distance_weight=1e-3,
+    )
+    moves = run.step(1 << 40)
+    assert sorted(moves) == [[0, 1], [4, 3]]
+    assert run.occupied.tolist() == [False, True, True, True, False, False]
+
+
 def test_int64_crosser_lists_give_the_same_moves(planner, monkeypatch):
     # the crosser lists are int32 unless the pool is too large for it (>= 2**31
     # positions, far beyond memory here): force the int64 arrays on a small shot
