@@ -19,27 +19,33 @@ def planner():
     return Planner(LAYOUT, "min_blocker")
 
 
-def runner(planner, occ, **kw):
-    prep, opts = planner.prepared, planner.solver.options
-    mask = prep.context.target_mask
-    holes, free = np.flatnonzero(mask & ~occ), np.flatnonzero(~mask & occ)
-    cost = occ.astype(float)
-    cost[free] = 0.0
-    flat, offsets = _assign(prep, holes, free, cost, opts)
+def run_walks(prep, flat, offsets, occ, *, share=True, precedence=True, pool_scale=1.0):
+    """A runner for the given walks on the prepared layout ``prep``."""
     return WalkRunner(
         prep.bgraph,
         flat,
         offsets,
         occ,
         occ.copy(),
-        mask,
+        prep.context.target_mask,
         prep.depth_um,
-        share_blockers=kw.get("share", True),
-        precedence=kw.get("precedence", True),
+        share_blockers=share,
+        precedence=precedence,
         reservoir_pass_cost=0.0,
-        distance_weight=opts.distance_weight,
-        pool_scale=kw.get("pool_scale", 1.0),
+        distance_weight=1e-3,
+        pool_scale=pool_scale,
     )
+
+
+def runner(planner, occ, **kw):
+    prep, opts = planner.prepared, planner.solver.options
+    assert opts.distance_weight == 1e-3  # as run_walks
+    mask = prep.context.target_mask
+    holes, free = np.flatnonzero(mask & ~occ), np.flatnonzero(~mask & occ)
+    cost = occ.astype(float)
+    cost[free] = 0.0
+    flat, offsets = _assign(prep, holes, free, cost, opts)
+    return run_walks(prep, flat, offsets, occ, **kw)
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -78,19 +84,7 @@ def test_a_crossing_cycle_is_broken_by_swapping_tails(share):
     prep = Planner(layout, "min_blocker").prepared
     occ = np.array([True, False, True, False, True, False])  # trap 2: a blocker
     flat, offsets = np.array([1, 2, 3, 4, 3, 2, 1, 0]), np.array([0, 4, 8])
-    run = WalkRunner(
-        prep.bgraph,
-        flat,
-        offsets,
-        occ,
-        occ.copy(),
-        prep.context.target_mask,
-        prep.depth_um,
-        share_blockers=share,
-        precedence=True,
-        reservoir_pass_cost=0.0,
-        distance_weight=1e-3,
-    )
+    run = run_walks(prep, flat, offsets, occ, share=share)
     moves = run.step(1 << 40)
     assert sorted(moves) == [[0, 1], [4, 3]]
     assert run.occupied.tolist() == [False, True, True, True, False, False]
@@ -130,19 +124,7 @@ def test_variants_emit_valid_moves(planner, share, precedence):
 def test_no_walks():
     occ = np.ones(LAYOUT.n_traps, dtype=bool)
     prep = Planner(LAYOUT, "min_blocker").prepared
-    run = WalkRunner(
-        prep.bgraph,
-        np.zeros(0, np.int64),
-        np.zeros(1, np.int64),
-        occ,
-        occ.copy(),
-        prep.context.target_mask,
-        prep.depth_um,
-        share_blockers=True,
-        precedence=True,
-        reservoir_pass_cost=0.0,
-        distance_weight=1e-3,
-    )
+    run = run_walks(prep, np.zeros(0, np.int64), np.zeros(1, np.int64), occ)
     assert run.waiting == 0 and run.step(10) == []
 
 
