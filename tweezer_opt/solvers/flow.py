@@ -79,6 +79,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -272,6 +273,11 @@ def _transport_py(
     tight = np.empty(holes.shape[0], dtype=np.int64)
     sources = holes.copy()
     n_src = sources.shape[0]
+    # what every round reads and updates (see _make_round)
+    net = (
+        indptr, indices, reverse, weight, flow, back, pot, sup, dem, byp, big,
+        seen, cur, stack_v, stack_e, trail,
+    )  # fmt: skip
     phases = 0
     stamp = 0
     while n_src > 0:
@@ -336,53 +342,9 @@ def _transport_py(
         while n_src > 0:
             stamp += 2
             if to_bypass or n_src <= n_ends:
-                got, atoms = _round_from_sources(
-                    indptr,
-                    indices,
-                    reverse,
-                    weight,
-                    flow,
-                    back,
-                    pot,
-                    sup,
-                    dem,
-                    byp,
-                    big,
-                    sources,
-                    n_src,
-                    live,
-                    ends_are_atoms,
-                    seen,
-                    stamp,
-                    cur,
-                    stack_v,
-                    stack_e,
-                    trail,
-                )
+                got, atoms = _round_from_sources(net, sources, n_src, live, ends_are_atoms, stamp)
             else:
-                got, atoms = _round_from_sinks(
-                    indptr,
-                    indices,
-                    reverse,
-                    weight,
-                    flow,
-                    back,
-                    pot,
-                    sup,
-                    dem,
-                    byp,
-                    big,
-                    ends,
-                    n_ends,
-                    live,
-                    ends_are_atoms,
-                    seen,
-                    stamp,
-                    cur,
-                    stack_v,
-                    stack_e,
-                    trail,
-                )
+                got, atoms = _round_from_sinks(net, ends, n_ends, live, ends_are_atoms, stamp)
             n_dem -= atoms
             n_src = _keep(sources, n_src, sup)
             if not to_bypass:  # (with the bypass among the ends, rounds start at the sources)
@@ -487,30 +449,20 @@ def _make_round(against: bool) -> Callable[..., tuple[int, int]]:
     function with a run-time flag was 3-7 % slower on compact targets)."""
 
     def _round_py(
-        indptr: np.ndarray,
-        indices: np.ndarray,
-        reverse: np.ndarray,
-        weight: np.ndarray,
-        flow: np.ndarray,
-        back: np.ndarray,
-        pot: np.ndarray,
-        sup: np.ndarray,
-        dem: np.ndarray,
-        byp: np.ndarray,
-        big: int,
+        net: tuple[Any, ...],
         starts: np.ndarray,
         n_starts: int,
         live: np.ndarray,
         live_atoms: bool,
-        seen: np.ndarray,
         stamp: int,
-        cur: np.ndarray,
-        stack_v: np.ndarray,
-        stack_e: np.ndarray,
-        trail: np.ndarray,
     ) -> tuple[int, int]:  # pragma: no cover - compiled by numba
         """One round of depth-first searches along zero-reduced-cost residual arcs;
         augments each walk found.
+
+        ``net`` is the flow's state, the same in every round: ``(indptr, indices,
+        reverse, weight, flow, back, pot, sup, dem, byp, big, seen, cur, stack_v,
+        stack_e, trail)`` (passed once as a tuple, so the two directions' calls
+        differ only in their starts).
 
         ``against=False``: from each source in ``starts`` to an atom or a zero-cost
         bypass arc. ``against=True``: against the arcs, from each sink in ``starts``
@@ -529,6 +481,8 @@ def _make_round(against: bool) -> Callable[..., tuple[int, int]]:
         Returns:
             Units moved, and how many of them went to atoms.
         """
+        indptr, indices, reverse, weight, flow, back, pot, sup, dem, byp, big = net[:11]
+        seen, cur, stack_v, stack_e, trail = net[11:]
         z = indptr.shape[0] - 1
         got = 0
         atoms = 0
