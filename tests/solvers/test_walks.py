@@ -175,3 +175,84 @@ def _cat(walks: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:
     offsets = np.zeros(len(walks) + 1, dtype=np.int64)
     np.cumsum([len(w) for w in walks], out=offsets[1:])
     return np.concatenate([np.asarray(w, dtype=np.int64) for w in walks]), offsets
+
+
+def crosser_lists_consistent(run: WalkRunner) -> bool:
+    """Every crosser list well formed, each position in at most one, and every
+    interior position of every waiting walk linked at its trap for that walk."""
+    import tweezer_opt.solvers.walks as w
+
+    st = run.state
+    head, n_walk, nxt, prv = st[w._HEAD], st[w._N_WALK], st[w._N_NEXT], st[w._N_PREV]
+    pool, p_off, p_len, done = st[w._POOL], st[w._P_OFF], st[w._P_LEN], st[w._DONE]
+    linked: set[int] = set()
+    for v in range(head.shape[0]):
+        x, before = int(head[v]), -1
+        while x >= 0:
+            if prv[x] != before or pool[x] != v or x in linked:
+                return False
+            linked.add(x)
+            before, x = x, int(nxt[x])
+    for k in range(int(st[w._SC][w._N_WALKS])):
+        if done[k]:
+            continue
+        for i in range(int(p_off[k]) + 1, int(p_off[k] + p_len[k]) - 1):
+            if i not in linked or n_walk[i] != k:
+                return False
+    return True
+
+
+def random_walks(prep, occ: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Hole -> atom walks of a random (far from optimal) pairing, each a
+    breadth-first shortest path with shuffled neighbours: they cross each other
+    in cycles, so the runner swaps tails, hands over and re-routes."""
+    from collections import deque
+
+    ip, ix = prep.bgraph.indptr, prep.bgraph.indices
+    mask = prep.context.target_mask
+    holes, free = np.flatnonzero(mask & ~occ), np.flatnonzero(~mask & occ)
+    rng.shuffle(holes)
+    rng.shuffle(free)
+    walks: list[list[int]] = []
+    for h, a in zip(holes.tolist(), free.tolist(), strict=False):
+        pred, queue = {h: -1}, deque([h])
+        while queue and a not in pred:
+            u = queue.popleft()
+            for v in rng.permutation(ix[ip[u] : ip[u + 1]]).tolist():
+                if v not in pred:
+                    pred[v] = u
+                    queue.append(v)
+        if a in pred:
+            walk = [a]
+            while walk[-1] != h:
+                walk.append(pred[walk[-1]])
+            walks.append(walk[::-1])
+    offsets = np.zeros(len(walks) + 1, dtype=np.int64)
+    np.cumsum([len(w) for w in walks], out=offsets[1:])
+    return np.array([v for w in walks for v in w], dtype=np.int64), offsets
+
+
+@pytest.mark.parametrize("precedence", [True, False])
+def test_crosser_lists_stay_consistent_on_crossing_walks(planner, precedence):
+    # the lists are unlinked lazily (stale positions stay until a reader passes
+    # them): after every walk, each list must still be well formed and hold every
+    # live position exactly once, through cycles, handovers, re-routes and the
+    # rebuilds of tiny pools; the chunked run gives the moves of the whole one
+    prep = planner.prepared
+    rerouted = 0
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        occ = rng.random(LAYOUT.n_traps) < 0.55
+        flat, offsets = random_walks(prep, occ, rng)
+        for pool_scale in (1.0, 0.01):
+            moves = run_walks(prep, flat, offsets, occ, precedence=precedence).step(1 << 40)
+            run = run_walks(prep, flat, offsets, occ, precedence=precedence, pool_scale=pool_scale)
+            parts: list[list[int]] = []
+            while run.waiting:
+                parts += run.step(1)
+                assert crosser_lists_consistent(run)
+            assert parts == moves
+            rerouted += run.rerouted
+            plan = Plan.from_paths(LAYOUT, occ, moves, "walks")
+            assert check_plan(LAYOUT, occ, plan).valid
+    assert rerouted > 0  # the random pairing does reach the re-routing paths

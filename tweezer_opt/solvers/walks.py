@@ -223,7 +223,12 @@ def _link(head, nxt, prv, n_walk, k: int, v: int, at: int) -> None:  # pragma: n
 @njit(cache=True, inline="always")
 def _live(head, nxt, prv, n_walk, pool, p_off, p_len, done, node: int) -> int:  # pragma: no cover
     """From ``node`` on, the first crosser position still on its walk's current
-    path (-1: none); the stale ones passed are unlinked on the way."""
+    path (-1: none); the stale ones passed are unlinked on the way.
+
+    Sound only because a pool position is written once per build and never
+    reused (``_P_TOP`` and every ``p_off`` only grow, walk ids are never
+    recycled): a stale position stays stale and still names its trap. Any
+    compaction of the pool or rewrite of a path in place must first unlink."""
     while node >= 0:
         w = n_walk[node]
         if not done[w] and p_off[w] < node < p_off[w] + p_len[w] - 1:
