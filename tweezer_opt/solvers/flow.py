@@ -63,9 +63,18 @@ region is large: slower from 32 holes left); stopping the search at the
 first sink (more phases, no faster); augmenting along the search's own
 shortest-walk tree before the rounds, skipping them when that fills every
 sink reached (random targets 5-10 % faster, but other walks of the same
-cost: compact targets then took 0.5-0.9 % more moves after blocker sharing). The
-flow has the same optimal cost as before, cut into other walks (ties are
-broken differently).
+cost: compact targets then took 0.5-0.9 % more moves after blocker sharing);
+searching against the arcs from the atoms left instead (the same optimum and
+phases, but then the atoms' zero-cost region grows as the holes' one does: as
+many traps touched at random 4900, 18 % more at compact, and slower), or from
+the two sides in turn (18 % fewer traps touched, but the rounds from the holes
+the search reached cost more than that saves); and a Dijkstra kept across
+phases, in which a trap joins the searched region once its reduced cost reaches
+the current phase's and the traps that lead only to an atom no hole left can
+reach are taken out again (exact on 5000 fuzzed graphs, but at random 4900 the
+traps taken out and re-joined made 30 joins per trap, more than the searches
+they replace). The flow has the same optimal cost as before, cut into other
+walks (ties are broken differently).
 
 The optimal flow is cut into one walk per filled hole (hole first, then the
 traps the vacancy walks through, then the atom), each without repeated traps.
