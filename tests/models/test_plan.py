@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
@@ -154,3 +155,26 @@ def test_build_can_keep_the_callers_lists_and_distance() -> None:
     assert moves_distance_um(pos, flat[:0], offsets[:1]) == 0.0
     given = Plan.build(paths, total_distance_um=7.5, **kw)
     assert given.total_distance_um == 7.5  # the caller's value, not recomputed
+
+
+def test_moves_distance_is_the_sum_of_each_moves_segments() -> None:
+    from tweezer_opt.models.plan import _moves_distance_py, moves_distance_um, paths_distance_um
+
+    rng = np.random.default_rng(5)
+    pos = rng.random((50, 2)) * 100.0
+    paths = [rng.integers(0, 50, size=int(rng.integers(2, 9))).tolist() for _ in range(40)]
+    expected = sum(
+        float(np.hypot(*(pos[b] - pos[a]))) for p in paths for a, b in itertools.pairwise(p)
+    )
+    offsets = np.cumsum([0] + [len(p) for p in paths])
+    flat = np.concatenate([np.asarray(p) for p in paths])
+    assert moves_distance_um(pos, flat, offsets) == pytest.approx(expected, rel=1e-12)
+    assert moves_distance_um(pos, flat.astype(np.int32), offsets) == pytest.approx(
+        expected, rel=1e-12
+    )
+    assert _moves_distance_py(pos, flat, offsets) == pytest.approx(expected, rel=1e-12)
+    assert paths_distance_um(pos, paths) == pytest.approx(expected, rel=1e-12)
+    # a strided view of the positions gives the same length
+    wide = np.zeros((50, 3))
+    wide[:, :2] = pos
+    assert moves_distance_um(wide[:, :2], flat, offsets) == pytest.approx(expected, rel=1e-12)

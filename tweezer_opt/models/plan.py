@@ -19,6 +19,11 @@ from tweezer_opt.errors import InvalidPlanError
 from tweezer_opt.models.batch import Batch
 from tweezer_opt.models.layout import Layout
 
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is a declared dependency
+    njit = None  # type: ignore[assignment]
+
 __all__ = ["Move", "Plan", "PlanStatus", "moves_distance_um", "paths_distance_um"]
 
 PlanStatus = Literal["complete", "incomplete"]
@@ -57,25 +62,41 @@ class Move(BaseModel):
         return self.path[-1]
 
 
+def _moves_distance_py(positions_um: np.ndarray, flat: np.ndarray, offsets: np.ndarray) -> float:
+    """Sum of the segment lengths inside each move (compiled below)."""
+    total = 0.0
+    for i in range(offsets.shape[0] - 1):
+        for k in range(offsets[i] + 1, offsets[i + 1]):
+            a, b = flat[k - 1], flat[k]
+            dx = positions_um[b, 0] - positions_um[a, 0]
+            dy = positions_um[b, 1] - positions_um[a, 1]
+            total += np.sqrt(dx * dx + dy * dy)
+    return total
+
+
+# one pass in compiled code: the numpy form (gather, diff, hypot, mask the joins)
+# took ~20x longer at 10^5 path entries, ~4 % of a compact 4900 shot
+_moves_distance = (
+    _moves_distance_py if njit is None else njit(cache=True, nogil=True)(_moves_distance_py)
+)
+
+
 def moves_distance_um(positions_um: np.ndarray, flat: np.ndarray, offsets: np.ndarray) -> float:
     """Total length of moves given as one flat array of trap indices.
 
     Args:
         positions_um: (M, 2) trap positions.
         flat: The moves' paths concatenated.
-        offsets: (n + 1,) start of move ``i`` in ``flat`` (``offsets[-1] == len(flat)``).
+        offsets: (n + 1,) start of move ``i`` in ``flat`` (``offsets[0] == 0``,
+            ``offsets[-1] == len(flat)``).
 
     Returns:
         The sum over moves of their straight segments' lengths, in um.
     """
     if flat.size < 2:
         return 0.0
-    seg = np.diff(positions_um[flat], axis=0)
-    seg_len = np.hypot(seg[:, 0], seg[:, 1])
-    # drop the segments joining the end of one move to the start of the next
-    joins = offsets[1:-1] - 1
-    seg_len[joins[(joins >= 0) & (joins < seg_len.size)]] = 0.0
-    return float(seg_len.sum())
+    pos = np.ascontiguousarray(positions_um, dtype=np.float64)
+    return float(_moves_distance(pos, np.asarray(flat), np.asarray(offsets)))
 
 
 def paths_distance_um(positions_um: np.ndarray, paths: Sequence[Sequence[int]]) -> float:
