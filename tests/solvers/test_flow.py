@@ -226,3 +226,33 @@ def test_components_with_more_holes_than_atoms_each():
     assert sorted(result.walks()) == [[2, 3], [4, 5]]
     assert result.cost == 2
     assert_valid_walks(result, bgraph, cost, holes, atoms, 1, 1)
+
+
+@pytest.mark.parametrize("n_costs", [1, 2, 4, 7])
+def test_starting_potentials_are_minus_the_cost_to_the_nearest_atom(n_costs):
+    # one FIFO queue per distinct arc cost (up to four), the binary heap beyond:
+    # both must give minus the cheapest walk cost to any atom (scipy's Dijkstra
+    # on the same arcs), 0 on traps that reach no atom
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    from tweezer_opt.solvers.flow import _to_atoms
+
+    layout = Layout.from_lattice("square", 9, 9, target={"shape": "compact", "rows": 5, "cols": 5})
+    bgraph, _ = setup(layout)
+    rng = np.random.default_rng(n_costs)
+    m = bgraph.n_traps
+    weight = rng.choice(rng.integers(0, 3000, size=n_costs), size=m).astype(np.int64)
+    atoms = rng.random(m) < 0.2
+    indptr, indices = bgraph.csr32
+    tails = np.repeat(np.arange(m), np.diff(indptr))
+    # walk u -> v costs weight[v]; from u to the nearest atom, against the arcs
+    arcs = csr_matrix((weight[indices] + 1e-12, (tails, indices)), shape=(m, m))
+    dist = dijkstra(arcs.T, indices=np.flatnonzero(atoms), min_only=True)
+    cap = indices.shape[0] + 2 * m + 2
+    pot = _to_atoms(
+        indptr, indices, weight, atoms, np.empty(cap, np.int64), np.empty(cap, np.int64)
+    )
+    expected = np.where(np.isfinite(dist), -np.round(dist), 0.0)
+    np.testing.assert_array_equal(pot[:m], expected.astype(np.int64))
+    assert pot[m] == 0
