@@ -9,7 +9,7 @@ from tweezer_opt import Layout, Planner, check_plan, load
 from tweezer_opt.errors import InvalidPlanError
 from tweezer_opt.models.plan import Plan
 from tweezer_opt.solvers.min_blocker import _assign
-from tweezer_opt.solvers.walks import WalkRunner, check_walks, split_moves
+from tweezer_opt.solvers.walks import WalkBuffers, WalkRunner, check_walks, split_moves
 
 LAYOUT = Layout.from_lattice("square", 14, 14, target={"shape": "compact", "rows": 10, "cols": 10})
 
@@ -19,7 +19,9 @@ def planner():
     return Planner(LAYOUT, "min_blocker")
 
 
-def run_walks(prep, flat, offsets, occ, *, share=True, precedence=True, pool_scale=1.0):
+def run_walks(
+    prep, flat, offsets, occ, *, share=True, precedence=True, pool_scale=1.0, buffers=None
+):
     """A runner for the given walks on the prepared layout ``prep``."""
     return WalkRunner(
         prep.bgraph,
@@ -34,6 +36,7 @@ def run_walks(prep, flat, offsets, occ, *, share=True, precedence=True, pool_sca
         reservoir_pass_cost=0.0,
         distance_weight=1e-3,
         pool_scale=pool_scale,
+        buffers=buffers,
     )
 
 
@@ -256,3 +259,47 @@ def test_crosser_lists_stay_consistent_on_crossing_walks(planner, precedence):
             plan = Plan.from_paths(LAYOUT, occ, moves, "walks")
             assert check_plan(LAYOUT, occ, plan).valid
     assert rerouted > 0  # the random pairing does reach the re-routing paths
+
+
+class PoisonedBuffers(WalkBuffers):
+    """Reused pool arrays filled with junk: the runner must write before it reads."""
+
+    def take(self, slot: int, size: int, dtype) -> np.ndarray:
+        out = super().take(slot, size, dtype)
+        out[:] = np.nan if np.dtype(dtype).kind == "f" else -7_777_777
+        return out
+
+
+def test_reused_pool_buffers_give_the_same_moves(planner):
+    import copy
+    import pickle
+    import threading
+
+    import tweezer_opt.solvers.walks as walks
+
+    shared, poisoned = WalkBuffers(), PoisonedBuffers()
+    before = None
+    for seed in range(5):
+        occ = np.asarray(load(LAYOUT, seed=seed))
+        fresh = runner(planner, occ).step(1 << 40)
+        assert runner(planner, occ, buffers=poisoned).step(1 << 40) == fresh
+        tiny = runner(planner, occ, buffers=poisoned, pool_scale=0.01)  # rebuilt, larger
+        assert tiny.step(1 << 40) == fresh and tiny.rebuilds > 0
+        run = runner(planner, occ, buffers=shared)
+        assert run.step(1 << 40) == fresh
+        if before is not None:  # the same memory as the last shot's runner
+            assert np.shares_memory(run.state[walks._POOL], before)
+        before = run.state[walks._POOL]
+    # another thread gets arrays of its own
+    other: list[np.ndarray] = []
+    occ = np.asarray(load(LAYOUT, seed=0))
+    thread = threading.Thread(
+        target=lambda: other.append(runner(planner, occ, buffers=shared).state[walks._POOL])
+    )
+    thread.start()
+    thread.join()
+    assert not np.shares_memory(other[0], before)
+    # copies and pickles start empty
+    for clone in (copy.deepcopy(shared), pickle.loads(pickle.dumps(shared))):
+        assert isinstance(clone, WalkBuffers)
+        assert not np.shares_memory(runner(planner, occ, buffers=clone).state[walks._POOL], before)

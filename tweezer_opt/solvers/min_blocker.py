@@ -105,7 +105,7 @@ atom saved nothing measurable.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -124,7 +124,7 @@ from tweezer_opt.solvers.routing import (
     candidate_walks,
     vacancy_path,
 )
-from tweezer_opt.solvers.walks import WalkRunner, split_moves
+from tweezer_opt.solvers.walks import WalkBuffers, WalkRunner, split_moves
 
 __all__ = ["MinBlockerContext", "MinBlockerOptions", "MinBlockerSolver"]
 
@@ -201,12 +201,14 @@ class MinBlockerContext:
         bgraph: Directed CSR move graph for per-shot weights.
         depth_um: (M,) path length from each trap to the nearest reservoir trap.
         reverse: (2E,) the reverse of every arc of ``bgraph`` (for the transport).
+        buffers: The walk runner's pool arrays, reused from shot to shot.
     """
 
     context: PlanningContext
     bgraph: BlockerGraph
     depth_um: np.ndarray
     reverse: np.ndarray
+    buffers: WalkBuffers = field(default_factory=WalkBuffers)
 
 
 class MinBlockerSolver(Solver):
@@ -298,6 +300,7 @@ def _run_lsap(prep: MinBlockerContext, seq: Sequencer, opts: MinBlockerOptions) 
         precedence=opts.order == "precedence",
         reservoir_pass_cost=opts.reservoir_pass_cost,
         distance_weight=opts.distance_weight,
+        buffers=prep.buffers,
     )
     # without a budget in one call; with one, a few walks at a time between checks
     chunk = 1 << 62 if opts.deadline_ms is None else _WALKS_PER_DEADLINE_CHECK

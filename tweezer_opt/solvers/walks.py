@@ -43,6 +43,8 @@ then). Pools only grow; a pool that would overflow stops the run, and
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 from numba import njit
 
@@ -807,6 +809,37 @@ def split_moves(flat: np.ndarray, offsets: np.ndarray) -> list[list[int]]:
     return [traps[bounds[i] : bounds[i + 1]] for i in range(len(bounds) - 1)]
 
 
+class WalkBuffers:
+    """The runner's pool-sized arrays, kept from one runner to the next.
+
+    A fresh array of megabytes costs a page fault per 4 KiB page when first
+    written (about 1400 per compact 4900 shot, 4100 at 10 000, a few
+    microseconds each here); runners built with the same buffers reuse the
+    pages instead. One set per thread, so a planner shared between threads
+    stays safe; a runner's arrays are only valid until the next runner is
+    built from the same buffers in the same thread.
+    """
+
+    def __init__(self) -> None:
+        self._local = threading.local()
+
+    def __reduce__(self) -> tuple[type[WalkBuffers], tuple[()]]:
+        # copies and pickles start empty (thread-local arrays are neither)
+        return (WalkBuffers, ())
+
+    def take(self, slot: int, size: int, dtype: type | np.dtype) -> np.ndarray:
+        """An uninitialised ``(size,)`` array of ``dtype`` for ``slot``."""
+        store: dict[int, np.ndarray] | None = getattr(self._local, "arrays", None)
+        if store is None:
+            store = self._local.arrays = {}
+        buf = store.get(slot)
+        if buf is None or buf.shape[0] < size or buf.dtype != np.dtype(dtype):
+            # headroom: the next shots' pools differ by a few percent
+            buf = np.empty(size + size // 4, dtype=dtype)
+            store[slot] = buf
+        return buf[:size]
+
+
 class WalkRunner:
     """Runs assigned walks as chain shifts (see the module docstring).
 
@@ -833,6 +866,10 @@ class WalkRunner:
         pool_scale: Initial size of the pools relative to the default (they grow
             by re-running the shot when full; small values test that).
         check: Test the walks with :func:`check_walks` first.
+        buffers: Where to take the pool-sized arrays from (:class:`WalkBuffers`;
+            ``None``: fresh ones). The runner's arrays, and the views
+            :meth:`step_arrays` returns, then stay valid only until the next
+            runner is built from them in the same thread.
 
     Raises:
         InvalidPlanError: The walks break a precondition (``check=True``).
@@ -854,7 +891,9 @@ class WalkRunner:
         distance_weight: float,
         pool_scale: float = 1.0,
         check: bool = True,
+        buffers: WalkBuffers | None = None,
     ) -> None:
+        self._buffers = buffers
         self._flat = np.asarray(flat, dtype=np.int64)
         self._offsets = np.asarray(offsets, dtype=np.int64)
         if check:
@@ -883,7 +922,9 @@ class WalkRunner:
         p_len = np.zeros(walks, dtype=np.int64)
         p_off[:n] = self._offsets[:-1]
         p_len[:n] = np.diff(self._offsets)
-        pool_arr = np.empty(pool, dtype=np.int64)
+        buffers = self._buffers
+        take = buffers.take if buffers is not None else (lambda _, n, dt: np.empty(n, dtype=dt))
+        pool_arr = take(0, pool, np.int64)
         pool_arr[:total] = self._flat
         key = np.zeros(walks)
         if n:
@@ -898,7 +939,8 @@ class WalkRunner:
         sc[_N_WALKS] = n
         sc[_WAITING] = n
         self.occupied = self._occupied.copy()
-        mo = np.zeros(pool + 1, dtype=np.int64)
+        mo = take(1, pool + 1, np.int64)
+        mo[:] = 0
         # the crosser lists in int32 where the pool allows: 9-13 % faster runs on
         # compact targets (less memory traffic), the same moves
         link = np.int32 if max(pool, walks) < _LINK32_LIMIT else np.int64
@@ -907,7 +949,7 @@ class WalkRunner:
             pool_arr,
             p_off,
             p_len,
-            np.empty(pool, dtype=np.int64),  # cross lists
+            take(2, pool, np.int64),  # cross lists
             np.zeros(walks, dtype=np.int64),
             np.zeros(walks, dtype=np.int64),
             key,
@@ -917,14 +959,14 @@ class WalkRunner:
             owner,
             hole_of,
             np.full(m, -1, dtype=link),  # crosser list head per trap (a pool position)
-            np.empty(pool, dtype=link),  # pool position: its walk
-            np.empty(pool, dtype=link),  # pool position: next crosser of its trap
-            np.empty(pool, dtype=link),  # pool position: previous crosser
-            np.empty(pool),  # ready heap
-            np.empty(pool, dtype=np.int64),
+            take(3, pool, link),  # pool position: its walk
+            take(4, pool, link),  # pool position: next crosser of its trap
+            take(5, pool, link),  # pool position: previous crosser
+            take(6, pool, np.float64),  # ready heap
+            take(7, pool, np.int64),
             np.empty(walks),  # every walk by key
             np.empty(walks, dtype=np.int64),
-            np.empty(pool, dtype=np.int64),  # emitted moves, concatenated
+            take(8, pool, np.int64),  # emitted moves, concatenated
             mo,
             self.occupied,
             np.asarray(initial, dtype=np.bool_),
