@@ -158,7 +158,12 @@ def test_build_can_keep_the_callers_lists_and_distance() -> None:
 
 
 def test_moves_distance_is_the_sum_of_each_moves_segments() -> None:
-    from tweezer_opt.models.plan import _moves_distance_py, moves_distance_um, paths_distance_um
+    from tweezer_opt.models.plan import (
+        _moves_distance_numpy,
+        _moves_distance_py,
+        moves_distance_um,
+        paths_distance_um,
+    )
 
     rng = np.random.default_rng(5)
     pos = rng.random((50, 2)) * 100.0
@@ -173,8 +178,32 @@ def test_moves_distance_is_the_sum_of_each_moves_segments() -> None:
         expected, rel=1e-12
     )
     assert _moves_distance_py(pos, flat, offsets) == pytest.approx(expected, rel=1e-12)
+    assert _moves_distance_numpy(pos, flat, offsets) == pytest.approx(expected, rel=1e-12)
     assert paths_distance_um(pos, paths) == pytest.approx(expected, rel=1e-12)
     # a strided view of the positions gives the same length
     wide = np.zeros((50, 3))
     wide[:, :2] = pos
     assert moves_distance_um(wide[:, :2], flat, offsets) == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("flat", "offsets", "match"),
+    [
+        ([0, 12], [0, 2], "trap 12"),
+        ([0, 10**6], [0, 2], "trap 1000000"),
+        ([-1, 2], [0, 2], "trap -1"),
+        ([0, 1, 2], [0, 5], "from 0 to len"),
+        ([0, 1, 2], [1, 3], "from 0 to len"),
+        ([0, 1, 2, 3], [0, 3, 2, 4], "must not decrease"),
+    ],
+)
+def test_moves_distance_refuses_bad_indices(flat, offsets, match) -> None:
+    # the compiled pass reads without bounds checks: bad input must not get there
+    from tweezer_opt.models.plan import moves_distance_um, paths_distance_um
+
+    pos = np.zeros((10, 2))
+    with pytest.raises(InvalidPlanError, match=match):
+        moves_distance_um(pos, np.array(flat), np.array(offsets))
+    if offsets == [0, len(flat)]:
+        with pytest.raises(InvalidPlanError, match=match):
+            paths_distance_um(pos, [flat])

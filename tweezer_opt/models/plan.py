@@ -63,7 +63,7 @@ class Move(BaseModel):
 
 
 def _moves_distance_py(positions_um: np.ndarray, flat: np.ndarray, offsets: np.ndarray) -> float:
-    """Sum of the segment lengths inside each move (compiled below)."""
+    """Sum of the segment lengths inside each move, in one pass (compiled below)."""
     total = 0.0
     for i in range(offsets.shape[0] - 1):
         for k in range(offsets[i] + 1, offsets[i + 1]):
@@ -74,10 +74,19 @@ def _moves_distance_py(positions_um: np.ndarray, flat: np.ndarray, offsets: np.n
     return total
 
 
-# one pass in compiled code: the numpy form (gather, diff, hypot, mask the joins)
-# took ~20x longer at 10^5 path entries, ~4 % of a compact 4900 shot
+def _moves_distance_numpy(positions_um: np.ndarray, flat: np.ndarray, offsets: np.ndarray) -> float:
+    """The same sum vectorised (gather, diff, hypot, the joins between moves masked)."""
+    seg = np.diff(positions_um[flat], axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    joins = offsets[1:-1] - 1
+    seg_len[joins[(joins >= 0) & (joins < seg_len.size)]] = 0.0
+    return float(seg_len.sum())
+
+
+# compiled, the one pass is ~20x faster than the numpy form at 10^5 path
+# entries (~4 % of a compact 4900 shot); without numba, numpy
 _moves_distance = (
-    _moves_distance_py if njit is None else njit(cache=True, nogil=True)(_moves_distance_py)
+    _moves_distance_numpy if njit is None else njit(cache=True, nogil=True)(_moves_distance_py)
 )
 
 
@@ -88,15 +97,34 @@ def moves_distance_um(positions_um: np.ndarray, flat: np.ndarray, offsets: np.nd
         positions_um: (M, 2) trap positions.
         flat: The moves' paths concatenated.
         offsets: (n + 1,) start of move ``i`` in ``flat`` (``offsets[0] == 0``,
-            ``offsets[-1] == len(flat)``).
+            non-decreasing, ``offsets[-1] == len(flat)``).
 
     Returns:
         The sum over moves of their straight segments' lengths, in um.
+
+    Raises:
+        InvalidPlanError: A trap index outside ``0 .. M - 1``, or offsets that
+            do not cut ``flat`` into consecutive moves.
     """
+    flat = np.asarray(flat)
+    offsets = np.asarray(offsets)
+    if offsets.ndim != 1 or offsets.size < 1 or offsets[0] != 0 or offsets[-1] != flat.size:
+        raise InvalidPlanError(
+            f"move offsets must run from 0 to len(flat) = {flat.size}, got "
+            f"{offsets.tolist()!r:.120}"
+        )
     if flat.size < 2:
         return 0.0
+    if (np.diff(offsets) < 0).any():
+        raise InvalidPlanError(f"move offsets must not decrease, got {offsets.tolist()!r:.120}")
+    m = positions_um.shape[0]
+    lo, hi = int(flat.min()), int(flat.max())
+    if lo < 0 or hi >= m:  # the compiled pass does not check its indices
+        raise InvalidPlanError(
+            f"move paths name trap {lo if lo < 0 else hi}; expected indices in 0..{m - 1}"
+        )
     pos = np.ascontiguousarray(positions_um, dtype=np.float64)
-    return float(_moves_distance(pos, np.asarray(flat), np.asarray(offsets)))
+    return float(_moves_distance(pos, flat, offsets))
 
 
 def paths_distance_um(positions_um: np.ndarray, paths: Sequence[Sequence[int]]) -> float:

@@ -894,8 +894,9 @@ class WalkRunner:
         buffers: WalkBuffers | None = None,
     ) -> None:
         self._buffers = buffers
-        self._flat = np.asarray(flat, dtype=np.int64)
-        self._offsets = np.asarray(offsets, dtype=np.int64)
+        # copies: the walks may be views into pools that ``buffers`` hands out again
+        self._flat = np.array(flat, dtype=np.int64)
+        self._offsets = np.array(offsets, dtype=np.int64)
         if check:
             check_walks(bgraph, self._flat, self._offsets, occupied, target_mask)
         self._occupied = np.asarray(occupied, dtype=bool).copy()
