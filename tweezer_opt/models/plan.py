@@ -24,7 +24,7 @@ try:
 except ImportError:  # pragma: no cover - numba is a declared dependency
     njit = None  # type: ignore[assignment]
 
-__all__ = ["Move", "Plan", "PlanStatus", "moves_distance_um", "paths_distance_um"]
+__all__ = ["Move", "Plan", "PlanStatus", "check_offsets", "moves_distance_um", "paths_distance_um"]
 
 PlanStatus = Literal["complete", "incomplete"]
 
@@ -90,6 +90,30 @@ _moves_distance = (
 )
 
 
+def check_offsets(flat: np.ndarray, offsets: np.ndarray, what: str) -> None:
+    """Check that ``offsets`` cut ``flat`` into consecutive paths.
+
+    Args:
+        flat: Paths concatenated.
+        offsets: (n + 1,) start of path ``i`` in ``flat``.
+        what: What the paths are, for the message (``"move"``, ``"walk"``).
+
+    Raises:
+        InvalidPlanError: ``offsets`` do not rise from 0 to ``len(flat)``.
+    """
+    if (
+        offsets.ndim != 1
+        or offsets.size < 1
+        or offsets[0] != 0
+        or offsets[-1] != flat.size
+        or (np.diff(offsets) < 0).any()
+    ):
+        raise InvalidPlanError(
+            f"{what} offsets must rise from 0 to len(flat) = {flat.size} and must not "
+            f"decrease, got {offsets.tolist()!r:.120}"
+        )
+
+
 def moves_distance_um(positions_um: np.ndarray, flat: np.ndarray, offsets: np.ndarray) -> float:
     """Total length of moves given as one flat array of trap indices.
 
@@ -108,15 +132,9 @@ def moves_distance_um(positions_um: np.ndarray, flat: np.ndarray, offsets: np.nd
     """
     flat = np.asarray(flat)
     offsets = np.asarray(offsets)
-    if offsets.ndim != 1 or offsets.size < 1 or offsets[0] != 0 or offsets[-1] != flat.size:
-        raise InvalidPlanError(
-            f"move offsets must run from 0 to len(flat) = {flat.size}, got "
-            f"{offsets.tolist()!r:.120}"
-        )
+    check_offsets(flat, offsets, "move")
     if flat.size < 2:
         return 0.0
-    if (np.diff(offsets) < 0).any():
-        raise InvalidPlanError(f"move offsets must not decrease, got {offsets.tolist()!r:.120}")
     m = positions_um.shape[0]
     lo, hi = int(flat.min()), int(flat.max())
     if lo < 0 or hi >= m:  # the compiled pass does not check its indices

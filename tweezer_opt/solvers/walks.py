@@ -49,6 +49,7 @@ import numpy as np
 from numba import njit
 
 from tweezer_opt.errors import InvalidPlanError
+from tweezer_opt.models.plan import check_offsets
 from tweezer_opt.solvers.routing import BlockerGraph, _bucket_many, _dijkstra_many
 
 __all__ = ["WalkRunner", "check_walks", "split_moves"]
@@ -780,17 +781,7 @@ def check_walks(
             f"occupied and target_mask must have one entry per trap ({m}), got shapes "
             f"{occupied.shape} and {target_mask.shape}"
         )
-    if (
-        offsets.ndim != 1
-        or offsets.size < 1
-        or offsets[0] != 0
-        or offsets[-1] != flat.size
-        or (np.diff(offsets) < 0).any()
-    ):
-        raise InvalidPlanError(
-            f"walk offsets must rise from 0 to len(flat) = {flat.size}, got "
-            f"{offsets.tolist()!r:.120}"
-        )
+    check_offsets(flat, offsets, "walk")
     walk, code, at = _walk_fault(indptr, indices, flat, offsets, occupied, target_mask)
     if walk >= 0:
         lo, hi = int(offsets[walk]), int(offsets[walk + 1])
