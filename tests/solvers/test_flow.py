@@ -11,7 +11,7 @@ from scipy.optimize import linear_sum_assignment
 from tweezer_opt import Layout, load
 from tweezer_opt.errors import InvalidOptionsError
 from tweezer_opt.geometry.graph import MoveGraph
-from tweezer_opt.solvers.flow import reverse_arcs, transport_walks
+from tweezer_opt.solvers.flow import reverse_arcs, transport_phases, transport_walks
 from tweezer_opt.solvers.routing import BlockerGraph, blocker_paths
 
 
@@ -61,16 +61,21 @@ LAYOUTS = [
 
 @pytest.mark.parametrize("layout", LAYOUTS, ids=lambda lay: lay.name or "layout")
 @pytest.mark.parametrize("hop", [0, 1])
-def test_cost_equals_the_all_pairs_assignment_and_walks_are_valid(layout, hop):
+@pytest.mark.parametrize("from_atoms", [False, True], ids=["from_holes", "from_atoms"])
+def test_cost_equals_the_all_pairs_assignment_and_walks_are_valid(layout, hop, from_atoms):
     bgraph, rev = setup(layout)
     mask = layout.target_mask
     for seed in range(6):
+        # loadings from 30 % to 70 %: fewer atoms than holes, and more
         occ = np.asarray(load(layout, fill_fraction=0.3 + 0.08 * seed, seed=seed))
         holes, atoms = np.flatnonzero(mask & ~occ), np.flatnonzero(~mask & occ)
         cost = (occ & mask).astype(np.int64)
         scale = 1000 if hop else 1
-        result = transport_walks(bgraph, rev, cost, holes, atoms, scale=scale, hop_cost=hop)
+        result = transport_walks(
+            bgraph, rev, cost, holes, atoms, scale=scale, hop_cost=hop, from_atoms=from_atoms
+        )
         walks = result.walks()
+        assert [w[0] for w in walks] == sorted(w[0] for w in walks)
         best, size = lsap_optimum(bgraph, cost, holes, atoms, 1e-3 if hop else 1e-9)
         assert len(walks) == size  # as many filled holes as any assignment
         if hop:  # exact in units of 1/1000 blocker
@@ -118,6 +123,43 @@ def test_unreachable_holes_and_empty_inputs():
     assert sorted(both.walks()) == [[0, 1, 2], [3, 4, 5]]
     assert len(transport_walks(bgraph, rev, cost, np.array([], int), np.array([2]))) == 0
     assert len(transport_walks(bgraph, rev, cost, np.array([0]), np.array([], int))) == 0
+    # from the atoms: the same walks, hole first; an atom with no hole in reach ships nothing
+    for holes, atoms, walks in (
+        ([0], [5], []),
+        ([0], [2], [[0, 1, 2]]),
+        ([0, 3], [2, 5], [[0, 1, 2], [3, 4, 5]]),
+        ([3, 0], [2], [[0, 1, 2]]),
+        ([], [2], []),
+        ([0], [], []),
+    ):
+        result = transport_walks(
+            bgraph,
+            rev,
+            cost,
+            np.array(holes, int),
+            np.array(atoms, int),
+            hop_cost=1,
+            from_atoms=True,
+        )
+        assert result.walks() == walks
+        assert result.cost == sum(len(w) - 1 for w in walks)
+
+
+def test_from_atoms_needs_one_cost_on_the_holes_and_one_on_the_atoms():
+    bgraph = line_graph([(0, 1), (1, 2), (2, 3)], 4)
+    rev = reverse_arcs(bgraph)
+    cost = np.array([0, 1, 1, 2], np.int64)
+    # hole 0, atom 3, through two blockers: both directions cost the same
+    for from_atoms in (False, True):
+        result = transport_walks(
+            bgraph, rev, cost, np.array([0]), np.array([3]), hop_cost=1, from_atoms=from_atoms
+        )
+        assert result.walks() == [[0, 1, 2, 3]]
+        assert result.cost == 1 + 1 + 2 + 3
+    with pytest.raises(InvalidOptionsError, match=r"one node_cost on all atoms .*\[1, 2\]"):
+        transport_walks(bgraph, rev, cost, np.array([0]), np.array([2, 3]), from_atoms=True)
+    with pytest.raises(InvalidOptionsError, match=r"one node_cost on all holes .*\[0, 1\]"):
+        transport_walks(bgraph, rev, cost, np.array([0, 1]), np.array([3]), from_atoms=True)
 
 
 def test_bad_input_is_refused():
@@ -256,3 +298,21 @@ def test_starting_potentials_are_minus_the_cost_to_the_nearest_atom(n_costs):
     expected = np.where(np.isfinite(dist), -np.round(dist), 0.0)
     np.testing.assert_array_equal(pot[:m], expected.astype(np.int64))
     assert pot[m] == 0
+
+
+def test_transport_phases_counts_the_phases_up_to_the_limit():
+    layout = LAYOUTS[0]
+    bgraph, rev = setup(layout)
+    mask = layout.target_mask
+    occ = np.asarray(load(layout, fill_fraction=0.4, seed=1))
+    holes, atoms = np.flatnonzero(mask & ~occ), np.flatnonzero(~mask & occ)
+    cost = (occ & mask).astype(np.int64)
+    for from_atoms in (False, True):
+        kw = {"scale": 1000, "hop_cost": 1, "from_atoms": from_atoms}
+        full = transport_walks(bgraph, rev, cost, holes, atoms, **kw).phases
+        assert full > 2
+        assert transport_phases(bgraph, rev, cost, holes, atoms, max_phases=10**9, **kw) == full
+        assert transport_phases(bgraph, rev, cost, holes, atoms, max_phases=2, **kw) == 2
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(InvalidOptionsError, match="max_phases"):
+            transport_phases(bgraph, rev, cost, holes, atoms, max_phases=bad)

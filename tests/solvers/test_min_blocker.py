@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -118,6 +120,34 @@ def test_too_few_atoms_is_incomplete_and_uses_every_atom() -> None:
     _check(layout, occupied, plan)
     assert plan.status == "incomplete"
     assert plan.n_filled_targets == int(occupied.sum())
+
+
+def test_transport_direction_is_chosen_per_geometry_and_keeps_the_plans_valid() -> None:
+    """With fewer free atoms than holes the flow runs from the atoms where its
+    trial loadings took fewer phases that way (random and staggered targets, not
+    compact ones); either way the plans are valid and fill as many targets."""
+    compact = Layout.from_lattice(
+        "square", 20, 20, target={"shape": "compact", "rows": 14, "cols": 14}
+    )
+    assert not Planner(compact, solver="min_blocker").prepared.atoms_first
+    for target in ({"shape": "random", "fraction": 0.5, "seed": 3}, {"shape": "staggered"}):
+        layout = Layout.from_lattice("square", 20, 20, target=target)
+        planner = Planner(layout, solver="min_blocker")
+        assert planner.prepared.atoms_first
+        holes_first = Planner(layout, solver="min_blocker")
+        holes_first.prepared = dataclasses.replace(holes_first.prepared, atoms_first=False)
+        rng = np.random.default_rng(5)
+        deficits = 0
+        for _ in range(8):
+            occupied = load(layout, 0.45, rng=rng)
+            free = int((occupied & ~layout.target_mask).sum())
+            holes = int((layout.target_mask & ~occupied).sum())
+            deficits += free < holes
+            for p in (planner, holes_first):
+                plan = p.plan(occupied)
+                _check(layout, occupied, plan)
+                assert plan.n_filled_targets == layout.n_targets - holes + min(free, holes)
+        assert deficits >= 4
 
 
 def test_disconnected_graph_and_random_points() -> None:

@@ -76,6 +76,19 @@ traps taken out and re-joined made 30 joins per trap, more than the searches
 they replace). The flow has the same optimal cost as before, cut into other
 walks (ties are broken differently).
 
+**The direction.** ``from_atoms=True`` solves the reverse transport (atoms
+supply, holes absorb) and reverses its walks; with one cost on all holes and
+one on all atoms both have the same optimum. From the holes, a shot with fewer
+atoms than holes ends in phases that send the holes left empty to the bypass;
+from the atoms nothing goes there. Measured on captured ``min_blocker``
+deficit shots (best of 5, the same optimum in every one): random 4900 targets
+28.4 -> 15.1, 32.4 -> 14.8 and 42.6 -> 27.6 ms (60 -> 37, 55 -> 42, 80 -> 59
+phases), random 10 000 132 -> 67 ms, staggered 1024 2.2 -> 0.95 and
+1.96 -> 0.80 ms. With more atoms than holes the holes' side is the faster
+(random 4900: 15.3 -> 32.9 ms), and on compact targets it is the faster even
+in deficit shots (compact 4900: 59 -> 134 ms, 122 -> 390 phases), so
+``min_blocker`` picks the direction per geometry (``_atoms_first_pays``).
+
 The optimal flow is cut into one walk per filled hole (hole first, then the
 traps the vacancy walks through, then the atom), each without repeated traps.
 The total cost equals the optimum of the assignment on all (hole, atom) pairs
@@ -101,7 +114,7 @@ try:
 except ImportError:  # pragma: no cover - numba is a declared dependency
     njit = None  # type: ignore[assignment]
 
-__all__ = ["TransportWalks", "reverse_arcs", "transport_walks"]
+__all__ = ["TransportWalks", "reverse_arcs", "transport_phases", "transport_walks"]
 
 _INF = np.iinfo(np.int64).max // 4
 _BUCKETS = 1 << 14  # reduced distances the bucket queue covers (beyond: binary heap)
@@ -152,6 +165,7 @@ def transport_walks(
     *,
     scale: int = 1,
     hop_cost: int = 0,
+    from_atoms: bool = False,
 ) -> TransportWalks:
     """Min-cost maximum transport from ``holes`` to ``atoms``; its walks.
 
@@ -163,19 +177,79 @@ def transport_walks(
         atoms: Traps that absorb one unit each (disjoint from ``holes``).
         scale: Multiplier of ``node_cost``.
         hop_cost: Extra cost of every arc (0: none).
+        from_atoms: Solve the reverse transport, atoms to holes, and reverse its
+            walks: the same optimum when every hole has one ``node_cost`` and
+            every atom one (a walk then costs the same constant more or less
+            either way), and often fewer phases when the atoms are the fewer
+            (no hole has to be sent to the bypass; see the module docstring).
 
     Returns:
-        One walk per filled hole (at most ``min(len(holes), len(atoms))``).
+        One walk per filled hole (at most ``min(len(holes), len(atoms))``), in
+        increasing order of the hole.
 
     Raises:
         InvalidOptionsError: Negative or non-integer costs, ``node_cost`` of the
-            wrong length, costs too large for exact int64 arithmetic, or a trap
-            that is both a hole and an atom.
+            wrong length, costs too large for exact int64 arithmetic, a trap
+            that is both a hole and an atom, or ``from_atoms`` with holes (or
+            atoms) of different ``node_cost``.
 
     ``bgraph`` must hold both directions of every edge (as
     :meth:`~tweezer_opt.solvers.routing.BlockerGraph.from_graph` builds it):
     the kernel reads a trap's arcs as its incoming arcs too.
     """
+    args = _kernel_args(bgraph, reverse, node_cost, holes, atoms, scale, hop_cost, from_atoms)
+    flat, offsets, total, phases = _transport(*args, _NO_LIMIT)
+    if not from_atoms:
+        return TransportWalks(flat, offsets, int(total), int(phases))
+    flat, offsets = _reversed_walks(flat, offsets)
+    n = offsets.shape[0] - 1
+    if n:  # atom to hole a walk pays for its hole, hole to atom for its atom
+        weight = args[3]
+        total += n * int(weight[flat[offsets[1] - 1]] - weight[flat[0]])
+    return TransportWalks(flat, offsets, int(total), int(phases))
+
+
+def transport_phases(
+    bgraph: BlockerGraph,
+    reverse: np.ndarray,
+    node_cost: np.ndarray,
+    holes: np.ndarray,
+    atoms: np.ndarray,
+    *,
+    scale: int = 1,
+    hop_cost: int = 0,
+    from_atoms: bool = False,
+    max_phases: int,
+) -> int:
+    """The phases :func:`transport_walks` takes with the same arguments, counted
+    up to ``max_phases`` (the solve stops there): a measure of its work that is
+    the same on every run, to compare the two directions on a geometry.
+
+    Raises:
+        InvalidOptionsError: As :func:`transport_walks`, or ``max_phases < 1``.
+    """
+    if isinstance(max_phases, bool) or not isinstance(max_phases, int) or max_phases < 1:
+        raise InvalidOptionsError(f"max_phases must be an integer >= 1, got {max_phases!r}")
+    args = _kernel_args(bgraph, reverse, node_cost, holes, atoms, scale, hop_cost, from_atoms)
+    return int(_transport(*args, max_phases)[3])
+
+
+_NO_LIMIT = np.iinfo(np.int64).max
+
+
+def _kernel_args(
+    bgraph: BlockerGraph,
+    reverse: np.ndarray,
+    node_cost: np.ndarray,
+    holes: np.ndarray,
+    atoms: np.ndarray,
+    scale: int,
+    hop_cost: int,
+    from_atoms: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The checked arguments of :func:`transport_walks` as the kernel takes them:
+    ``(indptr, indices, reverse, weight, supply, demand)``, the two masks swapped
+    for ``from_atoms``."""
     m = bgraph.n_traps
     cost = np.asarray(node_cost)
     if cost.shape != (m,):
@@ -222,17 +296,20 @@ def transport_walks(
         raise InvalidOptionsError(
             f"traps {both[:5].tolist()} are both holes and atoms; expected disjoint sets"
         )
+    if from_atoms:
+        for name, mark in (("holes", supply), ("atoms", demand)):
+            ends = cost[mark]
+            if ends.size and ends.min() != ends.max():
+                raise InvalidOptionsError(
+                    f"from_atoms needs one node_cost on all {name} (the two directions then "
+                    f"have the same optimum), got values in [{ends.min():g}, {ends.max():g}]"
+                )
     weight = cost.astype(np.int64) * int(scale) + int(hop_cost)
     indptr, indices = bgraph.csr32
-    flat, offsets, total, phases = _transport(
-        indptr,
-        indices,
-        np.asarray(reverse, dtype=np.int32),
-        weight,
-        supply,
-        demand,
-    )
-    return TransportWalks(flat, offsets, int(total), int(phases))
+    rev = np.asarray(reverse, dtype=np.int32)
+    if from_atoms:
+        supply, demand = demand, supply
+    return indptr, indices, rev, weight, supply, demand
 
 
 def _transport_py(
@@ -242,8 +319,12 @@ def _transport_py(
     weight: np.ndarray,
     supply: np.ndarray,
     demand: np.ndarray,
+    max_phases: int,
 ) -> tuple[np.ndarray, np.ndarray, int, int]:  # pragma: no cover - compiled by numba
-    """Primal-dual min-cost flow with the bypass trap ``m``, then its walks (see module)."""
+    """Primal-dual min-cost flow with the bypass trap ``m``, then its walks (see module).
+
+    Stopped after ``max_phases`` phases: no walks then, a cost of -1.
+    """
     m = indptr.shape[0] - 1
     z = m  # the bypass: every hole may send its unit there at cost ``big``
     n_arcs = indices.shape[0]
@@ -291,6 +372,8 @@ def _transport_py(
     phases = 0
     stamp = 0
     while n_src > 0:
+        if phases >= max_phases:
+            return np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64), -1, phases
         # --- 1. Dijkstra on reduced costs from every source, up to the nearest sink
         phases += 1
         # with no atom left the nearest sink is the bypass, at least ``zmin`` away:
@@ -368,6 +451,26 @@ def _transport_py(
             total += flow[e] * weight[indices[e]]
     flat, offsets = _walks(indptr, indices, flow, np.flatnonzero(supply & byp), demand & ~dem)
     return flat, offsets, total, phases
+
+
+def _reversed_walks_py(flat: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every walk reversed, the walks in increasing order of their new first trap
+    (a pure function; compiled by numba)."""
+    n = offsets.shape[0] - 1
+    firsts = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        firsts[i] = flat[offsets[i + 1] - 1]
+    order = np.argsort(firsts)
+    out = np.empty_like(flat)
+    new_offsets = np.zeros(n + 1, dtype=np.int64)
+    at = 0
+    for j in range(n):
+        i = order[j]
+        for k in range(offsets[i + 1] - 1, offsets[i] - 1, -1):
+            out[at] = flat[k]
+            at += 1
+        new_offsets[j + 1] = at
+    return out, new_offsets
 
 
 def _keep_py(items: np.ndarray, n: int, mark: np.ndarray) -> int:  # pragma: no cover
@@ -867,9 +970,11 @@ if njit is not None:
     _round_from_sources = njit(cache=True, nogil=True)(_round_from_sources_py)
     _round_from_sinks = njit(cache=True, nogil=True)(_round_from_sinks_py)
     _walks = njit(cache=True, nogil=True)(_walks_py)
+    _reversed_walks = njit(cache=True, nogil=True)(_reversed_walks_py)
     _search = njit(cache=True, nogil=True)(_search_py)
     _transport = njit(cache=True, nogil=True)(_transport_py)
 else:  # pragma: no cover - numba is a declared dependency
     _reduced, _augment, _keep, _reopen = _reduced_py, _augment_py, _keep_py, _reopen_py
     _to_atoms, _walks, _search, _transport = _to_atoms_py, _walks_py, _search_py, _transport_py
+    _reversed_walks = _reversed_walks_py
     _round_from_sources, _round_from_sinks = _round_from_sources_py, _round_from_sinks_py

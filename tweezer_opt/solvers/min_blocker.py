@@ -22,7 +22,9 @@ when a hole it crosses is filled or an atom it crosses leaves.
    With no capacities on crossed traps this is the min-cost flow from holes to
    free atoms, which is how it is solved on lattices (``transport``, default:
    :mod:`~tweezer_opt.solvers.flow`, exact, no hole x atom matrix; the costs
-   and walks of step 1 then come out of the flow itself); otherwise
+   and walks of step 1 then come out of the flow itself; with fewer free atoms
+   than holes it runs from the atoms where that took fewer phases on trial
+   loadings of the geometry, see ``_atoms_first_pays``); otherwise
    ``scipy.optimize.linear_sum_assignment`` on the step-1 costs (or on each
    start's ``candidates`` cheapest partners).
 3. *Execution* (:mod:`~tweezer_opt.solvers.walks`, compiled), in an online
@@ -116,7 +118,7 @@ from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
 from tweezer_opt.models.plan import Plan, moves_distance_um
 from tweezer_opt.solvers.base import Deadline, DeadlineOptions, PlanningContext, Solver
-from tweezer_opt.solvers.flow import reverse_arcs, transport_walks
+from tweezer_opt.solvers.flow import reverse_arcs, transport_phases, transport_walks
 from tweezer_opt.solvers.passes import Sequencer, lsap_assign
 from tweezer_opt.solvers.routing import (
     BlockerGraph,
@@ -201,6 +203,8 @@ class MinBlockerContext:
         bgraph: Directed CSR move graph for per-shot weights.
         depth_um: (M,) path length from each trap to the nearest reservoir trap.
         reverse: (2E,) the reverse of every arc of ``bgraph`` (for the transport).
+        atoms_first: Run the transport from the free atoms in the shots with
+            fewer free atoms than holes (see :func:`_atoms_first_pays`).
         buffers: The walk runner's pool arrays, reused from shot to shot.
     """
 
@@ -208,6 +212,7 @@ class MinBlockerContext:
     bgraph: BlockerGraph
     depth_um: np.ndarray
     reverse: np.ndarray
+    atoms_first: bool = False
     buffers: WalkBuffers = field(default_factory=WalkBuffers)
 
 
@@ -237,7 +242,8 @@ class MinBlockerSolver(Solver):
         if graph.n_traps:  # compile the transport kernel now
             one = np.zeros(1, np.int64)
             transport_walks(bgraph, reverse, np.zeros(graph.n_traps, np.int64), one, one[:0])
-        prepared = MinBlockerContext(context, bgraph, depth, reverse)
+        atoms_first = _atoms_first_pays(bgraph, reverse, context.target_mask, self.options)
+        prepared = MinBlockerContext(context, bgraph, depth, reverse, atoms_first)
         # one small throw-away shot (every trap full but a few targets): the shot's
         # code paths are loaded and warm, so the first real shot is not slower;
         # small, so that it costs little even on large compact arrays
@@ -370,19 +376,77 @@ def _assign_transport(
     opts: MinBlockerOptions,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """The assignment as a min-cost flow (exact); ``None`` where it does not apply."""
+    scale = _transport_scale(prep.bgraph, opts)
+    if scale is None or not bool(np.all((node_cost == 0.0) | (node_cost == 1.0))):
+        return None
+    cost = node_cost.astype(np.int64)
+    # holes are empty targets (cost 0) and free atoms all cost reservoir_pass_cost:
+    # the reverse transport has the same optimum
+    from_atoms = prep.atoms_first and free.size < holes.size
+    walks = transport_walks(
+        prep.bgraph, prep.reverse, cost, holes, free, scale=scale, hop_cost=1, from_atoms=from_atoms
+    )
+    return walks.flat, walks.offsets
+
+
+def _transport_scale(bgraph: BlockerGraph, opts: MinBlockerOptions) -> int | None:
+    """The integer ``1 / distance_weight`` when the flow applies to these options, else ``None``."""
     scale = round(1.0 / opts.distance_weight)
     if (
         not opts.transport
         or opts.alpha != 1.0
         or opts.tie_weight > 0
-        or not prep.bgraph.uniform
+        or not bgraph.uniform
         or abs(scale * opts.distance_weight - 1.0) > 1e-9
-        or not bool(np.all((node_cost == 0.0) | (node_cost == 1.0)))
     ):
         return None
-    cost = node_cost.astype(np.int64)
-    walks = transport_walks(prep.bgraph, prep.reverse, cost, holes, free, scale=scale, hop_cost=1)
-    return walks.flat, walks.offsets
+    return scale
+
+
+_DIRECTION_TRIALS = 2  # seeded loadings that decide the transport's direction
+
+
+def _atoms_first_pays(
+    bgraph: BlockerGraph, reverse: np.ndarray, mask: np.ndarray, opts: MinBlockerOptions
+) -> bool:
+    """Whether, on this geometry, the transport should run from the free atoms
+    when they are fewer than the holes.
+
+    Both directions give the same optimum (the holes all cost 0, the free atoms
+    all ``reservoir_pass_cost``). From the holes, a shot with fewer atoms sends
+    the holes left empty to the bypass, which takes many phases; from the atoms
+    there is no bypass to reach, but on compact targets (atoms all outside, holes
+    all inside) that direction takes 2-4 times the phases anyway. So the choice
+    is made once, here, from the phases both take on ``_DIRECTION_TRIALS``
+    seeded 50 % loadings thinned to 97 % as many free atoms as holes: a count,
+    not a time, so it is the same on every run (compact 10 000 targets: ~2 s
+    more in ``prepare``).
+    """
+    scale = _transport_scale(bgraph, opts)
+    if scale is None or opts.reservoir_pass_cost not in (0.0, 1.0):
+        return False
+    m = bgraph.n_traps
+    rng = np.random.default_rng(0)
+    holes_first = atoms_first = 0
+    for _ in range(_DIRECTION_TRIALS):
+        occ = rng.random(m) < 0.5
+        holes = np.flatnonzero(mask & ~occ)
+        free = np.flatnonzero(~mask & occ)
+        keep = min(free.size, (97 * holes.size) // 100)
+        if keep < 1:
+            return False
+        occ[rng.choice(free, free.size - keep, replace=False)] = False
+        free = np.flatnonzero(~mask & occ)
+        cost = occ.astype(np.int64)
+        cost[free] = int(opts.reservoir_pass_cost)
+        args = (bgraph, reverse, cost, holes, free)
+        holes_first += transport_phases(*args, scale=scale, hop_cost=1, max_phases=1 << 62)
+        # counted only as far as it decides: on compact arrays this direction can
+        # take ~20 times as long as the other
+        atoms_first += transport_phases(
+            *args, scale=scale, hop_cost=1, from_atoms=True, max_phases=holes_first - atoms_first
+        )
+    return atoms_first < holes_first
 
 
 def _assign_sparse(
