@@ -239,9 +239,10 @@ class MinBlockerSolver(Solver):
             none = np.zeros(graph.n_traps)
             candidate_walks(bgraph, none, np.zeros(1, np.int64), none.astype(bool), 1)
         reverse = reverse_arcs(bgraph)
-        if graph.n_traps:  # compile the transport kernel now
-            one = np.zeros(1, np.int64)
-            transport_walks(bgraph, reverse, np.zeros(graph.n_traps, np.int64), one, one[:0])
+        if graph.n_traps:  # compile the transport kernels now, both directions
+            one, cost = np.zeros(1, np.int64), np.zeros(graph.n_traps, np.int64)
+            for from_atoms in (False, True):
+                transport_walks(bgraph, reverse, cost, one, one[:0], from_atoms=from_atoms)
         atoms_first = _atoms_first_pays(bgraph, reverse, context.target_mask, self.options)
         prepared = MinBlockerContext(context, bgraph, depth, reverse, atoms_first)
         # one small throw-away shot (every trap full but a few targets): the shot's
