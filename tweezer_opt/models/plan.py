@@ -156,20 +156,39 @@ def paths_distance_um(positions_um: np.ndarray, paths: Sequence[Sequence[int]]) 
     return moves_distance_um(positions_um, flat, offsets)
 
 
+# the setters of the four attributes every pydantic model instance has (slots of
+# BaseModel), called directly: ~20 % faster than object.__setattr__, which looks
+# each name up along the class's MRO
+_SET_DICT, _SET_FIELDS_SET, _SET_EXTRA, _SET_PRIVATE = (
+    BaseModel.__dict__[name].__set__
+    for name in (
+        "__dict__",
+        "__pydantic_fields_set__",
+        "__pydantic_extra__",
+        "__pydantic_private__",
+    )
+)
+
+
 def _unchecked_move(
-    path: list[int], _new: Any = object.__new__, _set: Any = object.__setattr__
+    path: list[int],
+    _new: Any = object.__new__,
+    _d: Any = _SET_DICT,
+    _f: Any = _SET_FIELDS_SET,
+    _e: Any = _SET_EXTRA,
+    _p: Any = _SET_PRIVATE,
 ) -> Move:
-    """``Move.model_construct(path=path)`` in a quarter of the time (the hot path).
+    """``Move.model_construct(path=path)`` in a fifth of the time (the hot path).
 
     Sets exactly the attributes ``model_construct`` sets on a model without
     defaults, extras or private attributes (``tests/models/test_plan.py`` checks
     that the two agree). ``path`` must be a list of Python ints owned by the move.
     """
     move = _new(Move)
-    _set(move, "__dict__", {"path": path})
-    _set(move, "__pydantic_fields_set__", {"path"})
-    _set(move, "__pydantic_extra__", None)
-    _set(move, "__pydantic_private__", None)
+    _d(move, {"path": path})
+    _f(move, {"path"})
+    _e(move, None)
+    _p(move, None)
     return move
 
 
