@@ -313,6 +313,9 @@ def test_transport_phases_counts_the_phases_up_to_the_limit():
         assert full > 2
         assert transport_phases(bgraph, rev, cost, holes, atoms, max_phases=10**9, **kw) == full
         assert transport_phases(bgraph, rev, cost, holes, atoms, max_phases=2, **kw) == 2
-    for bad in (0, -1, 2.5, True):
+    full = transport_walks(bgraph, rev, cost, holes, atoms).phases
+    for limit in (np.int64(10**9), 1 << 70):  # numpy integers; beyond int64: no limit
+        assert transport_phases(bgraph, rev, cost, holes, atoms, max_phases=limit) == full
+    for bad in (0, -1, 2.5, True, np.int64(0)):
         with pytest.raises(InvalidOptionsError, match="max_phases"):
             transport_phases(bgraph, rev, cost, holes, atoms, max_phases=bad)

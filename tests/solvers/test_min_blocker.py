@@ -150,6 +150,38 @@ def test_transport_direction_is_chosen_per_geometry_and_keeps_the_plans_valid() 
         assert deficits >= 4
 
 
+def test_direction_trials_compare_the_totals(monkeypatch) -> None:
+    """The atoms' side wins only with fewer phases over all trials together,
+    however its count is cut short."""
+    import tweezer_opt.solvers.min_blocker as mb
+
+    layout = Layout.from_lattice("square", 12, 12, target="staggered")
+    bgraph = BlockerGraph.from_graph(MoveGraph.from_layout(layout))
+    rev = mb.reverse_arcs(bgraph)
+    opts = mb.MinBlockerOptions()
+    for holes, atoms, expected in (
+        ([10, 10], [30, 5], False),  # 20 against 35: the first trial's overrun counts
+        ([10, 10], [5, 30], False),
+        ([10, 10], [10, 10], False),  # a tie: the holes' side
+        ([10, 10], [10, 9], True),
+        ([10, 10], [4, 5], True),
+    ):
+        caps: list[int] = []
+        done = {False: 0, True: 0}  # trials run so far, per direction
+
+        def fake(
+            *args, from_atoms=False, max_phases, caps=caps, done=done, sides=(holes, atoms), **kw
+        ):
+            phases = sides[from_atoms][done[from_atoms]]
+            done[from_atoms] += 1
+            caps.append(max_phases)
+            return min(phases, max_phases)
+
+        monkeypatch.setattr(mb, "transport_phases", fake)
+        assert mb._atoms_first_pays(bgraph, rev, layout.target_mask, opts) is expected
+        assert all(c >= 1 for c in caps)
+
+
 def test_disconnected_graph_and_random_points() -> None:
     # two clusters 100 um apart: the left one has a hole and no free atom
     left = [[0.0, 0.0], [5.0, 0.0], [10.0, 0.0]]

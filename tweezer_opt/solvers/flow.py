@@ -80,14 +80,16 @@ walks (ties are broken differently).
 supply, holes absorb) and reverses its walks; with one cost on all holes and
 one on all atoms both have the same optimum. From the holes, a shot with fewer
 atoms than holes ends in phases that send the holes left empty to the bypass;
-from the atoms nothing goes there. Measured on captured ``min_blocker``
-deficit shots (best of 5, the same optimum in every one): random 4900 targets
-28.4 -> 15.1, 32.4 -> 14.8 and 42.6 -> 27.6 ms (60 -> 37, 55 -> 42, 80 -> 59
-phases), random 10 000 132 -> 67 ms, staggered 1024 2.2 -> 0.95 and
-1.96 -> 0.80 ms. With more atoms than holes the holes' side is the faster
-(random 4900: 15.3 -> 32.9 ms), and on compact targets it is the faster even
-in deficit shots (compact 4900: 59 -> 134 ms, 122 -> 390 phases), so
-``min_blocker`` picks the direction per geometry (``_atoms_first_pays``).
+from the atoms only an atom that no hole can reach goes there. Measured on
+captured ``min_blocker`` deficit shots (best of 5, the same optimum in every
+one): random 4900 targets 28.4 -> 15.1, 32.4 -> 14.8 and 42.6 -> 27.6 ms
+(60 -> 37, 55 -> 42, 80 -> 59 phases), random 10 000 132 -> 67 ms, staggered
+1024 2.2 -> 0.95 and 1.96 -> 0.80 ms. With more atoms than holes the holes'
+side is the faster (random 4900: 15.3 -> 32.9 ms), and on compact targets
+with a wide reservoir it is the faster even in deficit shots (compact 4900:
+59 -> 134 ms, 122 -> 390 phases: from the atoms each phase reaches only a few
+holes), so ``min_blocker`` picks the direction per geometry
+(``_atoms_first_pays``).
 
 The optimal flow is cut into one walk per filled hole (hole first, then the
 traps the vacancy walks through, then the atom), each without repeated traps.
@@ -228,10 +230,14 @@ def transport_phases(
     Raises:
         InvalidOptionsError: As :func:`transport_walks`, or ``max_phases < 1``.
     """
-    if isinstance(max_phases, bool) or not isinstance(max_phases, int) or max_phases < 1:
+    if (
+        isinstance(max_phases, bool)
+        or not isinstance(max_phases, int | np.integer)
+        or max_phases < 1
+    ):
         raise InvalidOptionsError(f"max_phases must be an integer >= 1, got {max_phases!r}")
     args = _kernel_args(bgraph, reverse, node_cost, holes, atoms, scale, hop_cost, from_atoms)
-    return int(_transport(*args, max_phases)[3])
+    return int(_transport(*args, min(int(max_phases), _NO_LIMIT))[3])
 
 
 _NO_LIMIT = np.iinfo(np.int64).max

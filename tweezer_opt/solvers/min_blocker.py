@@ -416,19 +416,22 @@ def _atoms_first_pays(
     Both directions give the same optimum (the holes all cost 0, the free atoms
     all ``reservoir_pass_cost``). From the holes, a shot with fewer atoms sends
     the holes left empty to the bypass, which takes many phases; from the atoms
-    there is no bypass to reach, but on compact targets (atoms all outside, holes
-    all inside) that direction takes 2-4 times the phases anyway. So the choice
-    is made once, here, from the phases both take on ``_DIRECTION_TRIALS``
-    seeded 50 % loadings thinned to 97 % as many free atoms as holes: a count,
-    not a time, so it is the same on every run (compact 10 000 targets: ~2 s
-    more in ``prepare``).
+    only an atom that no hole can reach goes there. But on compact targets with
+    a wide reservoir (the benchmark's: atoms all outside, holes all inside) that
+    direction takes 2-4 times the phases anyway. So the choice is made once,
+    here, from the phases both take on ``_DIRECTION_TRIALS`` seeded 50 %
+    loadings thinned to 97 % as many free atoms as holes (fewer, when the
+    reservoir is small): a count, not a time, so it is the same on every run.
+    The atoms' side is counted only until it reaches the holes' total, which
+    decides (it can take ~20 times as long on compact arrays; compact 10 000
+    targets: ~1 s more in ``prepare``).
     """
     scale = _transport_scale(bgraph, opts)
     if scale is None or opts.reservoir_pass_cost not in (0.0, 1.0):
         return False
     m = bgraph.n_traps
     rng = np.random.default_rng(0)
-    holes_first = atoms_first = 0
+    trials: list[tuple[BlockerGraph, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
     for _ in range(_DIRECTION_TRIALS):
         occ = rng.random(m) < 0.5
         holes = np.flatnonzero(mask & ~occ)
@@ -440,14 +443,19 @@ def _atoms_first_pays(
         free = np.flatnonzero(~mask & occ)
         cost = occ.astype(np.int64)
         cost[free] = int(opts.reservoir_pass_cost)
-        args = (bgraph, reverse, cost, holes, free)
-        holes_first += transport_phases(*args, scale=scale, hop_cost=1, max_phases=1 << 62)
-        # counted only as far as it decides: on compact arrays this direction can
-        # take ~20 times as long as the other
+        trials.append((bgraph, reverse, cost, holes, free))
+    holes_first = sum(
+        transport_phases(*t, scale=scale, hop_cost=1, max_phases=1 << 62) for t in trials
+    )
+    atoms_first = 0
+    for t in trials:
+        cap = holes_first - atoms_first
         atoms_first += transport_phases(
-            *args, scale=scale, hop_cost=1, from_atoms=True, max_phases=holes_first - atoms_first
+            *t, scale=scale, hop_cost=1, from_atoms=True, max_phases=cap
         )
-    return atoms_first < holes_first
+        if atoms_first >= holes_first:
+            return False
+    return True
 
 
 def _assign_sparse(
