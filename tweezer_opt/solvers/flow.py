@@ -119,6 +119,7 @@ except ImportError:  # pragma: no cover - numba is a declared dependency
 __all__ = ["TransportWalks", "reverse_arcs", "transport_phases", "transport_walks"]
 
 _INF = np.iinfo(np.int64).max // 4
+_NO_LIMIT = np.iinfo(np.int64).max  # max_phases of a solve that runs to the end
 _BUCKETS = 1 << 14  # reduced distances the bucket queue covers (beyond: binary heap)
 _COST_QUEUES = 4  # distinct arc costs the starting search keeps one FIFO queue for
 
@@ -238,9 +239,6 @@ def transport_phases(
         raise InvalidOptionsError(f"max_phases must be an integer >= 1, got {max_phases!r}")
     args = _kernel_args(bgraph, reverse, node_cost, holes, atoms, scale, hop_cost, from_atoms)
     return int(_transport(*args, min(int(max_phases), _NO_LIMIT))[3])
-
-
-_NO_LIMIT = np.iinfo(np.int64).max
 
 
 def _kernel_args(
@@ -459,7 +457,9 @@ def _transport_py(
     return flat, offsets, total, phases
 
 
-def _reversed_walks_py(flat: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _reversed_walks_py(
+    flat: np.ndarray, offsets: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled by numba
     """Every walk reversed, the walks in increasing order of their new first trap
     (a pure function; compiled by numba)."""
     n = offsets.shape[0] - 1

@@ -431,7 +431,7 @@ def _atoms_first_pays(
         return False
     m = bgraph.n_traps
     rng = np.random.default_rng(0)
-    trials: list[tuple[BlockerGraph, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    trials: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (cost, holes, free atoms)
     for _ in range(_DIRECTION_TRIALS):
         occ = rng.random(m) < 0.5
         holes = np.flatnonzero(mask & ~occ)
@@ -443,15 +443,16 @@ def _atoms_first_pays(
         free = np.flatnonzero(~mask & occ)
         cost = occ.astype(np.int64)
         cost[free] = int(opts.reservoir_pass_cost)
-        trials.append((bgraph, reverse, cost, holes, free))
+        trials.append((cost, holes, free))
     holes_first = sum(
-        transport_phases(*t, scale=scale, hop_cost=1, max_phases=1 << 62) for t in trials
+        transport_phases(bgraph, reverse, *t, scale=scale, hop_cost=1, max_phases=1 << 62)
+        for t in trials
     )
     atoms_first = 0
     for t in trials:
         cap = holes_first - atoms_first
         atoms_first += transport_phases(
-            *t, scale=scale, hop_cost=1, from_atoms=True, max_phases=cap
+            bgraph, reverse, *t, scale=scale, hop_cost=1, from_atoms=True, max_phases=cap
         )
         if atoms_first >= holes_first:
             return False
